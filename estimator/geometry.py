@@ -27,7 +27,9 @@ T_MJCAM_CVCAM = np.diag([1.0, -1.0, -1.0, 1.0])
 
 def _check_last_dims(name: str, x: np.ndarray | torch.Tensor, dims: tuple[int, ...]) -> None:
     if tuple(x.shape[-len(dims) :]) != dims:
-        raise ValueError(f"{name}: expected shape (..., {', '.join(map(str, dims))}), got {tuple(x.shape)}")
+        raise ValueError(
+            f"{name}: expected shape (..., {', '.join(map(str, dims))}), got {tuple(x.shape)}"
+        )
 
 
 def _transpose(x: Array) -> Array:
@@ -246,6 +248,149 @@ def check_intrinsics(name: str, K: np.ndarray | torch.Tensor) -> None:
     if not np.all(np.isfinite(Kn)):
         raise ValueError(f"{name}: expected finite intrinsics, got non-finite values")
     if np.any(Kn[..., 0, 0] <= 0) or np.any(Kn[..., 1, 1] <= 0):
-        raise ValueError(f"{name}: expected positive focal lengths, got fx={Kn[..., 0, 0]}, fy={Kn[..., 1, 1]}")
+        raise ValueError(
+            f"{name}: expected positive focal lengths, got fx={Kn[..., 0, 0]}, fy={Kn[..., 1, 1]}"
+        )
     if np.abs(Kn[..., 2, :] - np.array([0.0, 0.0, 1.0])).max() > 1e-6 or np.any(Kn[..., 1, 0] != 0):
         raise ValueError(f"{name}: expected a pinhole matrix with last row [0 0 1], got\n{Kn}")
+
+
+# --------------------------------------------------------------------------------------
+# Differentiable rotation fitting (torch only): projection onto SO(3), Kabsch, triplets.
+# --------------------------------------------------------------------------------------
+
+
+def _det3(A: torch.Tensor) -> torch.Tensor:
+    """Determinants of (..., 3, 3) matrices in closed form (cheaper than LU for tiny batches)."""
+    a, b, c = A[..., 0, :], A[..., 1, :], A[..., 2, :]  # rows, (..., 3)
+    cross = torch.stack(
+        [
+            b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1],
+            b[..., 2] * c[..., 0] - b[..., 0] * c[..., 2],
+            b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0],
+        ],
+        dim=-1,
+    )  # (..., 3) = b x c
+    return (a * cross).sum(-1)  # (...,)
+
+
+class _SpecialPolar(torch.autograd.Function):
+    """``R = argmax_{R in SO(3)} <M, R>_F`` with a backward that stays finite at rank 2.
+
+    Forward: ``M = U S V^T``, ``R = U diag(1, 1, d) V^T`` with ``d = sign det(U V^T)``.
+    Writing ``M = R P`` with ``P = V diag(s1, s2, d s3) V^T`` symmetric and ``dR = R Omega``,
+    one gets ``Omega~_ij = (X~_ij - X~_ji) / (sigma_i + sigma_j)`` in the ``V`` basis, with
+    ``X = R^T dM`` and ``sigma = (s1, s2, d s3)``. Unlike the generic SVD backward, which
+    divides by ``s_i^2 - s_j^2`` and is infinite for equal singular values (an equilateral
+    triplet), this divides by ``sigma_i + sigma_j``: finite whenever the optimal rotation is
+    unique (rank >= 2, i.e. three or more non-collinear points).
+    """
+
+    @staticmethod
+    def forward(ctx, M: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        U, S, Vh = torch.linalg.svd(M)  # (..., 3, 3), (..., 3), (..., 3, 3)
+        d = torch.where(_det3(U @ Vh) < 0, -1.0, 1.0).to(M.dtype)  # (...,)
+        U = torch.cat([U[..., :2], U[..., 2:] * d[..., None, None]], dim=-1)  # (..., 3, 3)
+        sigma = torch.cat([S[..., :2], S[..., 2:] * d[..., None]], dim=-1)  # (..., 3)
+        R = U @ Vh  # (..., 3, 3)
+        ctx.save_for_backward(U, sigma, Vh)
+        return R
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_R: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        U, sigma, Vh = ctx.saved_tensors
+        V = Vh.transpose(-1, -2)
+        G = U.transpose(-1, -2) @ grad_R @ V  # (..., 3, 3) = V^T R^T gR V = U'^T gR V
+        denom = sigma[..., :, None] + sigma[..., None, :]  # (..., 3, 3)
+        tiny = torch.finfo(sigma.dtype).eps * sigma[..., :1, None].clamp_min(1e-30)
+        denom = torch.where(denom.abs() < tiny, tiny, denom)
+        Y = (G - G.transpose(-1, -2)) / denom  # (..., 3, 3), zero diagonal
+        return U @ Y @ Vh  # (..., 3, 3)
+
+
+def project_to_so3(M: torch.Tensor) -> torch.Tensor:
+    """The rotation closest to ``M`` in the Frobenius norm (SVD with the determinant fix).
+
+    Differentiable; the backward is finite whenever ``M`` has rank >= 2 (see
+    ``_SpecialPolar``), so it is safe on a weighted mean of rotations and on the cross
+    covariance of three non-collinear points.
+
+    Args:
+        M: (..., 3, 3) matrix, any float dtype, any device.
+
+    Returns:
+        R: (..., 3, 3) rotation, ``det R = +1``.
+
+    Example:
+        >>> R = project_to_so3(2.0 * torch.eye(3))
+        >>> torch.allclose(R, torch.eye(3))
+        True
+    """
+    _check_last_dims("M", M, (3, 3))
+    return _SpecialPolar.apply(M)
+
+
+def kabsch(
+    points_src: torch.Tensor, points_dst: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Weighted least-squares rigid transform (Kabsch/Umeyama without scale).
+
+    Minimises ``sum_i w_i |R src_i + t - dst_i|^2`` over ``R in SO(3)``, ``t``. Batched and
+    differentiable (backward finite for three or more non-collinear points).
+
+    Args:
+        points_src: (..., N, 3) points in frame src (e.g. model keypoints, object frame).
+        points_dst: (..., N, 3) corresponding points in frame dst (e.g. camera frame).
+        weights: (..., N) non-negative weights, or None for uniform weights. They are
+            normalised to sum to one.
+
+    Returns:
+        T_dst_src: (..., 4, 4) with ``points_dst ~ transform_points(T_dst_src, points_src)``.
+
+    Raises:
+        ValueError: on mismatched shapes or fewer than 3 points.
+    """
+    _check_last_dims("points_src", points_src, (3,))
+    _check_last_dims("points_dst", points_dst, (3,))
+    if points_src.shape[-2] != points_dst.shape[-2] or points_src.shape[-2] < 3:
+        raise ValueError(
+            "points_src, points_dst: expected (..., N, 3) with the same N >= 3, got "
+            f"{tuple(points_src.shape)} and {tuple(points_dst.shape)}"
+        )
+    batch = torch.broadcast_shapes(points_src.shape[:-2], points_dst.shape[:-2])
+    n = points_src.shape[-2]
+    if weights is None:
+        w = points_src.new_full((*batch, n), 1.0 / n)  # (..., N)
+    else:
+        if weights.shape[-1] != n:
+            raise ValueError(f"weights: expected (..., {n}), got {tuple(weights.shape)}")
+        w = weights / weights.sum(-1, keepdim=True).clamp_min(1e-12)  # (..., N)
+    c_src = (w[..., None] * points_src).sum(-2)  # (..., 3)
+    c_dst = (w[..., None] * points_dst).sum(-2)  # (..., 3)
+    a = points_src - c_src[..., None, :]  # (..., N, 3)
+    b = points_dst - c_dst[..., None, :]  # (..., N, 3)
+    M = (b * w[..., None]).transpose(-1, -2) @ a  # (..., 3, 3) = sum_i w_i b_i a_i^T
+    R = project_to_so3(M)  # (..., 3, 3)
+    t = c_dst - (R @ c_src[..., None])[..., 0]  # (..., 3)
+    return make_transform(R, t)
+
+
+def triplet_indices(n: int) -> torch.Tensor:
+    """All ``C(n, 3)`` index triplets in ``itertools.combinations`` order.
+
+    Args:
+        n: number of points, >= 3.
+
+    Returns:
+        (C(n, 3), 3) int64 tensor.
+
+    Example:
+        >>> triplet_indices(4).tolist()
+        [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]
+    """
+    import itertools
+
+    if n < 3:
+        raise ValueError(f"n: expected >= 3 points, got {n}")
+    return torch.tensor(list(itertools.combinations(range(n), 3)), dtype=torch.long)

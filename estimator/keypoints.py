@@ -1,0 +1,199 @@
+"""Keypoint distributions over the volume: 3D CNN head, Gaussian targets, KL, soft-argmax.
+
+Paper, Section III-C. The head turns the geometric volume into one distribution per keypoint
+over the grid cells (LogSoftmax over all ``D*H*W`` cells); training pulls it towards a Gaussian
+heatmap around the true keypoint (KL) and its soft-argmax towards the true position (smooth L1).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+Tensor = torch.Tensor
+
+
+class SoftArgmax(NamedTuple):
+    """Keypoint positions from their distributions over the grid.
+
+    Attributes:
+        keypoints: (B, N, 3) expected position per keypoint, reference camera frame, metres.
+        spread: (B, N) sqrt of the summed variances of the three marginals, metres.
+    """
+
+    keypoints: Tensor
+    spread: Tensor
+
+
+class KeypointHead(nn.Module):
+    """3D CNN from the geometric volume to per-keypoint log-probabilities over the cells.
+
+    ``num_layers`` x (Conv3d 3x3x3 + BatchNorm3d + ReLU), then a 3x3x3 Conv3d with one output
+    channel per keypoint and a LogSoftmax over all cells of each channel. The paper's coarse
+    head has 3 layers, the fine head one fewer.
+
+    Args:
+        in_channels: channels of the input volume.
+        num_keypoints: N, output channels.
+        hidden: channels of the hidden layers.
+        num_layers: number of conv + BN + ReLU blocks, >= 1.
+    """
+
+    def __init__(
+        self, in_channels: int, num_keypoints: int = 9, hidden: int = 32, num_layers: int = 3
+    ) -> None:
+        super().__init__()
+        if num_layers < 1:
+            raise ValueError(f"num_layers: expected >= 1, got {num_layers}")
+        layers: list[nn.Module] = []
+        c = in_channels
+        for _ in range(num_layers):
+            layers += [
+                nn.Conv3d(c, hidden, 3, padding=1, bias=False),
+                nn.BatchNorm3d(hidden),
+                nn.ReLU(inplace=True),
+            ]
+            c = hidden
+        self.body = nn.Sequential(*layers)
+        self.out = nn.Conv3d(hidden, num_keypoints, 3, padding=1)
+        self.in_channels = in_channels
+        self.num_keypoints = num_keypoints
+
+    def forward(self, volume: Tensor) -> Tensor:
+        """Log-probabilities of each keypoint over the cells.
+
+        Args:
+            volume: (B, C, D, H, W) geometric volume.
+
+        Returns:
+            log_probs: (B, N, D, H, W); ``log_probs.exp()`` sums to one over (D, H, W).
+        """
+        if volume.ndim != 5 or volume.shape[1] != self.in_channels:
+            raise ValueError(
+                f"volume: expected (B, {self.in_channels}, D, H, W), got {tuple(volume.shape)}"
+            )
+        logits = self.out(self.body(volume))  # (B, N, D, H, W)
+        B, N = logits.shape[:2]
+        return logits.reshape(B, N, -1).log_softmax(-1).view_as(logits)  # (B, N, D, H, W)
+
+
+def gaussian_heatmap(cells_ref: Tensor, keypoints_ref: Tensor, sigma: float) -> Tensor:
+    """Target distributions: an isotropic Gaussian around each keypoint, normalised over cells.
+
+    Computed as a softmax of ``-|c - k|^2 / (2 sigma^2)`` over the cells, so it sums to one
+    and is finite even when the keypoint lies far outside the grid (the mass then sits on
+    the cells nearest to it).
+
+    Args:
+        cells_ref: (B, D, H, W, 3) cell centres, reference camera frame, metres.
+        keypoints_ref: (B, N, 3) true keypoints, reference camera frame, metres.
+        sigma: standard deviation, metres.
+
+    Returns:
+        probs: (B, N, D, H, W), each (b, n) summing to one.
+    """
+    if cells_ref.ndim != 5 or cells_ref.shape[-1] != 3:
+        raise ValueError(f"cells_ref: expected (B, D, H, W, 3), got {tuple(cells_ref.shape)}")
+    B, D, H, W, _ = cells_ref.shape
+    if keypoints_ref.ndim != 3 or keypoints_ref.shape[0] != B or keypoints_ref.shape[2] != 3:
+        raise ValueError(f"keypoints_ref: expected ({B}, N, 3), got {tuple(keypoints_ref.shape)}")
+    if not sigma > 0:
+        raise ValueError(f"sigma: expected a positive length in metres, got {sigma}")
+    cells = cells_ref.reshape(B, 1, -1, 3)  # (B, 1, P, 3)
+    d2 = (cells - keypoints_ref[:, :, None, :]).square().sum(-1)  # (B, N, P)
+    probs = torch.softmax(-d2 / (2.0 * sigma**2), dim=-1)  # (B, N, P)
+    return probs.view(B, -1, D, H, W)  # (B, N, D, H, W)
+
+
+def kl_loss(log_probs: Tensor, target_probs: Tensor) -> Tensor:
+    """KL divergence between the target heatmaps and the predicted distributions.
+
+    Direction: this is ``D_KL(Q^k || Q^v) = sum_j Q^k_j (log Q^k_j - log Q^v_j)`` (target
+    first, the ``F.kl_div`` convention), the cross-entropy to the target minus its entropy.
+    The paper writes ``D_KL(Q^v || Q^k)``; that direction needs ``log Q^k``, which is ``-inf``
+    wherever the Gaussian target underflows, and it is mode-seeking, so it can ignore part of
+    the target. The forward direction is finite for any prediction with ``log Q^v > -inf`` and
+    is zero exactly when the two distributions agree.
+
+    Args:
+        log_probs: (B, N, D, H, W) predicted log-probabilities (normalised over cells).
+        target_probs: (B, N, D, H, W) target probabilities (normalised over cells).
+
+    Returns:
+        Scalar: the KL summed over cells, averaged over batch and keypoints (nats).
+    """
+    if log_probs.shape != target_probs.shape or log_probs.ndim != 5:
+        raise ValueError(
+            "log_probs, target_probs: expected the same (B, N, D, H, W) shape, got "
+            f"{tuple(log_probs.shape)} and {tuple(target_probs.shape)}"
+        )
+    B, N = log_probs.shape[:2]
+    kl = F.kl_div(
+        log_probs.reshape(B, N, -1), target_probs.reshape(B, N, -1), reduction="none"
+    )  # (B, N, P)
+    return kl.sum(-1).mean()
+
+
+def soft_argmax(log_probs: Tensor, cells_ref: Tensor) -> SoftArgmax:
+    """Keypoint positions as the expectations of each axis's marginal distribution.
+
+    The marginal along x sums the probabilities over (D, H), and so on; the position is the
+    expectation of each marginal over the axis's cell coordinates. ``cells_ref`` must be an
+    axis-aligned grid such as :func:`estimator.volume.make_grid` returns.
+
+    Args:
+        log_probs: (B, N, D, H, W) log-probabilities over the cells.
+        cells_ref: (B, D, H, W, 3) cell centres, reference camera frame, metres.
+
+    Returns:
+        SoftArgmax with keypoints (B, N, 3) metres and spread (B, N) metres.
+    """
+    if log_probs.ndim != 5 or cells_ref.ndim != 5 or cells_ref.shape[-1] != 3:
+        raise ValueError(
+            "log_probs, cells_ref: expected (B, N, D, H, W) and (B, D, H, W, 3), got "
+            f"{tuple(log_probs.shape)} and {tuple(cells_ref.shape)}"
+        )
+    if log_probs.shape[0] != cells_ref.shape[0] or log_probs.shape[2:] != cells_ref.shape[1:4]:
+        raise ValueError(
+            "log_probs, cells_ref: batch and grid shapes differ, got "
+            f"{tuple(log_probs.shape)} and {tuple(cells_ref.shape)}"
+        )
+    probs = log_probs.exp()  # (B, N, D, H, W)
+    marginals = (probs.sum((2, 3)), probs.sum((2, 4)), probs.sum((3, 4)))  # (B,N,W/H/D)
+    axes = (cells_ref[:, 0, 0, :, 0], cells_ref[:, 0, :, 0, 1], cells_ref[:, :, 0, 0, 2])
+    means, variances = [], []
+    for p, coord in zip(marginals, axes, strict=True):  # p (B, N, L), coord (B, L)
+        mean = (p * coord[:, None, :]).sum(-1)  # (B, N)
+        var = (p * (coord[:, None, :] - mean[..., None]).square()).sum(-1)  # (B, N)
+        means.append(mean)
+        variances.append(var)
+    keypoints = torch.stack(means, dim=-1)  # (B, N, 3)
+    # sqrt with a floor: a delta distribution has zero variance and sqrt'(0) is infinite.
+    spread = (variances[0] + variances[1] + variances[2]).clamp_min(1e-20).sqrt()  # (B, N)
+    return SoftArgmax(keypoints, spread)
+
+
+def keypoint_loss(pred: Tensor, gt: Tensor, beta: float = 0.01) -> Tensor:
+    """Smooth-L1 keypoint loss (paper eq. 6), in metres.
+
+    ``smooth_L1(x) = 0.5 x^2 / beta`` for ``|x| < beta`` and ``|x| - beta / 2`` otherwise, per
+    coordinate, summed over x, y, z and averaged over batch and keypoints. ``beta = 0.01`` m:
+    quadratic below 1 cm (about one coarse cell), so errors of several cells do not dominate.
+
+    Args:
+        pred: (B, N, 3) predicted keypoints, metres.
+        gt: (B, N, 3) true keypoints, same frame, metres.
+        beta: the quadratic-to-linear switch point, metres.
+
+    Returns:
+        Scalar loss, metres.
+    """
+    if pred.shape != gt.shape or pred.shape[-1] != 3:
+        raise ValueError(
+            f"pred, gt: expected the same (B, N, 3) shape, got {tuple(pred.shape)} and "
+            f"{tuple(gt.shape)}"
+        )
+    return F.smooth_l1_loss(pred, gt, beta=beta, reduction="none").sum(-1).mean()

@@ -1,0 +1,165 @@
+"""The 3D geometric volume: a grid in the reference camera, projected into every view.
+
+Each cell centre of a regular grid (axes parallel to the reference camera) is projected into
+every view; the view's feature maps are sampled bilinearly at the projection and the views'
+samples are concatenated per cell (paper, Section III-B).
+
+Convention (pixel centres): DESIGN.md puts pixel (u, v) = (0, 0) at the centre of the
+top-left pixel, so integer coordinates are pixel centres. ``F.grid_sample`` with
+``align_corners=True`` maps the normalised coordinate -1 (+1) to the centre of the first
+(last) pixel, hence ``x_n = 2 u / (W_i - 1) - 1`` puts every integer ``u`` exactly on a pixel
+centre, with no half-pixel term to get wrong. (``align_corners=False`` with
+``x_n = (2 u + 1) / W_i - 1`` is the same sampling; we pick the form without the offset.)
+A cell is *inside* a view when its projection lies in the image extent
+``-0.5 <= u <= W - 0.5``, ``-0.5 <= v <= H - 0.5`` (the outer edges of the edge pixels) and in
+front of the camera (``z > z_min``). Because :func:`estimator.geometry.scale_intrinsics`
+maps image extents onto image extents, this test gives the same answer at every feature
+resolution. Inside the half-pixel border the edge pixel's value is used (``padding_mode=
+"border"``); every other cell gets ``fill_value`` by an explicit mask.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from estimator.geometry import project, scale_intrinsics, transform_points
+
+Tensor = torch.Tensor
+
+
+def make_grid(center_ref: Tensor, shape: tuple[int, int, int], spacing: float) -> Tensor:
+    """Cell centres of a regular grid with axes parallel to the reference camera.
+
+    Args:
+        center_ref: (B, 3) grid centre in the reference camera frame, metres.
+        shape: (D, H, W) number of cells along z, y and x.
+        spacing: cell edge length, metres.
+
+    Returns:
+        cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres;
+        ``cells_ref[b, d, h, w] = center_ref[b] + spacing * (w - (W-1)/2, h - (H-1)/2,
+        d - (D-1)/2)``, so the centres are symmetric about ``center_ref``.
+
+    Example:
+        >>> make_grid(torch.zeros(1, 3, dtype=torch.float64), (1, 1, 2), 0.01)[0, 0, 0].tolist()
+        [[-0.005, 0.0, 0.0], [0.005, 0.0, 0.0]]
+    """
+    if center_ref.ndim != 2 or center_ref.shape[-1] != 3:
+        raise ValueError(f"center_ref: expected (B, 3), got {tuple(center_ref.shape)}")
+    if len(shape) != 3 or min(shape) < 1:
+        raise ValueError(f"shape: expected three positive ints (D, H, W), got {shape}")
+    if not spacing > 0:
+        raise ValueError(f"spacing: expected a positive length in metres, got {spacing}")
+    D, H, W = (int(s) for s in shape)
+    kw = {"dtype": center_ref.dtype, "device": center_ref.device}
+    z = (torch.arange(D, **kw) - (D - 1) / 2) * spacing  # (D,)
+    y = (torch.arange(H, **kw) - (H - 1) / 2) * spacing  # (H,)
+    x = (torch.arange(W, **kw) - (W - 1) / 2) * spacing  # (W,)
+    zz, yy, xx = torch.meshgrid(z, y, x, indexing="ij")  # (D, H, W) each
+    offsets = torch.stack([xx, yy, zz], dim=-1)  # (D, H, W, 3)
+    return center_ref[:, None, None, None, :] + offsets  # (B, D, H, W, 3)
+
+
+def _check_cells(cells_ref: Tensor) -> None:
+    if cells_ref.ndim != 5 or cells_ref.shape[-1] != 3:
+        raise ValueError(f"cells_ref: expected (B, D, H, W, 3), got {tuple(cells_ref.shape)}")
+
+
+def sample_view(
+    feature_maps: list[Tensor],
+    K: Tensor,
+    image_size: tuple[int, int],
+    T_cam_ref: Tensor,
+    cells_ref: Tensor,
+    fill_value: float = 0.0,
+    z_min: float = 1e-3,
+) -> Tensor:
+    """Sample one view's feature maps at the projections of the cell centres.
+
+    Args:
+        feature_maps: list of (B, C_i, H_i, W_i) feature maps of this view, each covering
+            the whole image (any resolution).
+        K: (B, 3, 3) intrinsics of the image of size ``image_size`` (not of the feature
+            maps; each map's intrinsics come from :func:`scale_intrinsics`).
+        image_size: (W, H) of the image ``K`` belongs to, pixels.
+        T_cam_ref: (B, 4, 4) reference-camera to this-camera transform (identity for the
+            reference view).
+        cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres.
+        fill_value: value of cells outside the image or behind the camera.
+        z_min: cells with depth ``z <= z_min`` (metres) in this camera count as behind it.
+
+    Returns:
+        (B, sum_i C_i, D, H, W) sampled features, in the order of ``feature_maps``.
+
+    Raises:
+        ValueError: on inconsistent shapes.
+    """
+    _check_cells(cells_ref)
+    B, D, H, W, _ = cells_ref.shape
+    if K.shape != (B, 3, 3):
+        raise ValueError(f"K: expected ({B}, 3, 3), got {tuple(K.shape)}")
+    if T_cam_ref.shape != (B, 4, 4):
+        raise ValueError(f"T_cam_ref: expected ({B}, 4, 4), got {tuple(T_cam_ref.shape)}")
+    if len(image_size) != 2 or min(image_size) < 1:
+        raise ValueError(f"image_size: expected (W, H) positive, got {image_size}")
+    if not feature_maps:
+        raise ValueError("feature_maps: expected at least one (B, C, H, W) map, got none")
+    img_w, img_h = image_size
+    points_cam = transform_points(T_cam_ref, cells_ref.reshape(B, -1, 3))  # (B, P, 3)
+    in_front = points_cam[..., 2] > z_min  # (B, P)
+    # Double where: cells behind the camera are projected from a harmless dummy point, so
+    # neither the forward nor the backward ever divides by a tiny depth.
+    dummy = points_cam.new_tensor([0.0, 0.0, 1.0])
+    points_safe = torch.where(in_front[..., None], points_cam, dummy)  # (B, P, 3)
+    out = []
+    for i, fmap in enumerate(feature_maps):
+        if fmap.ndim != 4 or fmap.shape[0] != B:
+            raise ValueError(
+                f"feature_maps[{i}]: expected ({B}, C, H_i, W_i), got {tuple(fmap.shape)}"
+            )
+        C, Hi, Wi = fmap.shape[1:]
+        K_i = scale_intrinsics(K, Wi / img_w, Hi / img_h)  # (B, 3, 3)
+        uv, _ = project(points_safe, K_i)  # (B, P, 2), pixels of this map
+        u, v = uv[..., 0], uv[..., 1]  # (B, P)
+        inside = in_front & (u >= -0.5) & (u <= Wi - 0.5) & (v >= -0.5) & (v <= Hi - 0.5)
+        # align_corners=True: -1 / +1 are the centres of the first / last pixel.
+        xn = 2.0 * u / max(Wi - 1, 1) - 1.0 if Wi > 1 else torch.zeros_like(u)  # (B, P)
+        yn = 2.0 * v / max(Hi - 1, 1) - 1.0 if Hi > 1 else torch.zeros_like(v)  # (B, P)
+        grid = torch.stack([xn, yn], dim=-1).view(B, D, H * W, 2).to(fmap.dtype)  # (B,D,HW,2)
+        sampled = F.grid_sample(
+            fmap, grid, mode="bilinear", padding_mode="border", align_corners=True
+        )  # (B, C, D, H*W)
+        mask = inside.view(B, 1, D, H * W)  # (B, 1, D, H*W)
+        sampled = torch.where(mask, sampled, sampled.new_tensor(fill_value))  # (B, C, D, H*W)
+        out.append(sampled.view(B, C, D, H, W))  # (B, C, D, H, W)
+    return torch.cat(out, dim=1)  # (B, sum C_i, D, H, W)
+
+
+def build_volume(
+    views: list[tuple[list[Tensor], Tensor, Tensor]],
+    image_size: tuple[int, int],
+    cells_ref: Tensor,
+    fill_value: float = 0.0,
+) -> Tensor:
+    """The geometric volume: every view's samples concatenated per cell.
+
+    Args:
+        views: one ``(feature_maps, K, T_cam_ref)`` per view, the reference view first with
+            ``T_cam_ref`` the identity; see :func:`sample_view` for the shapes. Any number
+            of views >= 1.
+        image_size: (W, H) of the images the ``K`` belong to (the same for all views).
+        cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres.
+        fill_value: value of cells outside an image or behind its camera.
+
+    Returns:
+        (B, C_total, D, H, W) with ``C_total`` the sum of all views' channels, view-major
+        (all of view 0's channels, then view 1's, ...).
+    """
+    if not views:
+        raise ValueError("views: expected at least one (feature_maps, K, T_cam_ref), got none")
+    samples = [
+        sample_view(fmaps, K, image_size, T_cam_ref, cells_ref, fill_value)
+        for fmaps, K, T_cam_ref in views
+    ]  # each (B, C_v, D, H, W)
+    return torch.cat(samples, dim=1)  # (B, C_total, D, H, W)

@@ -1,0 +1,164 @@
+"""Tests of the geometric volume: grid layout, projection + bilinear sampling, masking."""
+
+import pytest
+import torch
+
+from estimator.geometry import make_transform, project, scale_intrinsics, transform_points
+from estimator.volume import build_volume, make_grid, sample_view
+
+F64 = torch.float64
+IMAGE = (121, 101)  # (W, H)
+K = torch.tensor([[400.0, 0.0, 60.0], [0.0, 400.0, 50.0], [0.0, 0.0, 1.0]], dtype=F64)[None]
+EYE = torch.eye(4, dtype=F64)[None]
+# Query camera at (1, 0, 1) in the reference frame, looking along -x_ref (y down in both):
+# x_query = +z_ref, y_query = +y_ref, z_query = -x_ref.
+R_REF_QUERY = torch.tensor([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], dtype=F64)
+T_REF_QUERY = make_transform(R_REF_QUERY, torch.tensor([1.0, 0.0, 1.0], dtype=F64))
+T_QUERY_REF = torch.linalg.inv(T_REF_QUERY)[None]
+
+
+def _grid():
+    # 3 x 3 x 3 cells, 10 cm apart, centred 1 m in front of the reference camera
+    return make_grid(torch.tensor([[0.0, 0.0, 1.0]], dtype=F64), (3, 3, 3), 0.1)
+
+
+def test_make_grid_layout():
+    c = torch.tensor([[0.1, -0.2, 0.7], [0.0, 0.0, 1.0]])
+    cells = make_grid(c, (2, 3, 4), 0.01)
+    assert cells.shape == (2, 2, 3, 4, 3)
+    torch.testing.assert_close(cells.mean((1, 2, 3)), c)  # symmetric about the centre
+    torch.testing.assert_close(cells[0, 0, 0, 1] - cells[0, 0, 0, 0], torch.tensor([0.01, 0, 0]))
+    torch.testing.assert_close(cells[0, 0, 1, 0] - cells[0, 0, 0, 0], torch.tensor([0, 0.01, 0]))
+    torch.testing.assert_close(cells[0, 1, 0, 0] - cells[0, 0, 0, 0], torch.tensor([0, 0, 0.01]))
+    torch.testing.assert_close(cells[0, 0, 0, 0], torch.tensor([0.085, -0.21, 0.695]))
+    with pytest.raises(ValueError, match="center_ref"):
+        make_grid(torch.zeros(3), (2, 2, 2), 0.01)
+    with pytest.raises(ValueError, match="spacing"):
+        make_grid(torch.zeros(1, 3), (2, 2, 2), 0.0)
+
+
+def test_bright_pixel_lights_exactly_the_cells_on_its_ray():
+    W, H = IMAGE
+    ref_map = torch.zeros(1, 1, H, W, dtype=F64)
+    ref_map[0, 0, 50, 60] = 1.0  # the principal point: the ray x = y = 0 (the z column)
+    query_map = torch.zeros(1, 1, H, W, dtype=F64)
+    query_map[0, 0, 50, 60] = 1.0  # the query's optical axis: y = 0, z = 1 (the x row)
+    vol = build_volume(
+        [([ref_map], K, EYE), ([query_map], K, T_QUERY_REF)], IMAGE, _grid(), fill_value=0.0
+    )
+    assert vol.shape == (1, 2, 3, 3, 3)
+    expected_ref = torch.zeros(3, 3, 3, dtype=F64)
+    expected_ref[:, 1, 1] = 1.0  # all d, h = 1, w = 1
+    expected_query = torch.zeros(3, 3, 3, dtype=F64)
+    expected_query[1, 1, :] = 1.0  # d = 1, h = 1, all w
+    torch.testing.assert_close(vol[0, 0], expected_ref, atol=1e-12, rtol=0)
+    torch.testing.assert_close(vol[0, 1], expected_query, atol=1e-12, rtol=0)
+
+    # an off-axis pixel in the query view: u - cx = 400 (z - 1) / (1 - x) = 40 only for
+    # the cell x = 0, z = 1.1, i.e. (d, h, w) = (2, 1, 1)
+    query_map.zero_()
+    query_map[0, 0, 50, 100] = 1.0
+    vol = sample_view([query_map], K, IMAGE, T_QUERY_REF, _grid())
+    lit = (vol[0, 0] > 1e-9).nonzero().tolist()
+    assert lit == [[2, 1, 1]]
+    assert vol[0, 0, 2, 1, 1].item() == pytest.approx(1.0, abs=1e-12)
+
+
+def _ramp(h: int, w: int, a: float, b: float, c: float) -> torch.Tensor:
+    v, u = torch.meshgrid(torch.arange(h, dtype=F64), torch.arange(w, dtype=F64), indexing="ij")
+    return (a * u + b * v + c)[None, None]  # (1, 1, h, w)
+
+
+def test_known_point_samples_its_projection_in_both_views_and_scales():
+    W, H = IMAGE
+    point_ref = torch.tensor([[0.037, -0.021, 1.013]], dtype=F64)  # an arbitrary cell centre
+    cells = make_grid(point_ref, (1, 1, 1), 0.01)
+    for T in (EYE, T_QUERY_REF):
+        uv, _ = project(transform_points(T, point_ref[None]), K)
+        u, v = uv[0, 0].tolist()
+        # full resolution: a linear ramp is reproduced exactly by bilinear interpolation
+        out = sample_view([_ramp(H, W, 1.0, 1000.0, 3.0)], K, IMAGE, T, cells)
+        assert out.item() == pytest.approx(u + 1000.0 * v + 3.0, abs=1e-9)
+        # a quarter-resolution map: the pixel-centre rule u_4 = (u + 0.5) / 4 - 0.5, written
+        # out here by hand rather than through scale_intrinsics
+        Wq, Hq = W // 4, H // 4
+        out_q = sample_view([_ramp(Hq, Wq, 1.0, 1000.0, 0.0)], K, IMAGE, T, cells)
+        u4 = (u + 0.5) * Wq / W - 0.5
+        v4 = (v + 0.5) * Hq / H - 0.5
+        assert out_q.item() == pytest.approx(u4 + 1000.0 * v4, abs=1e-9)
+        # both maps at once: channels concatenated in order
+        both = sample_view(
+            [_ramp(H, W, 1.0, 0.0, 0.0), _ramp(Hq, Wq, 0.0, 1.0, 0.0)], K, IMAGE, T, cells
+        )
+        torch.testing.assert_close(both[0, :, 0, 0, 0], torch.tensor([u, v4], dtype=F64))
+
+
+def test_pixel_centre_convention_exact_at_a_pixel_centre():
+    # a cell projecting exactly onto pixel (u, v) = (7, 3) of a 4x-downsampled map reads
+    # exactly that pixel: K_4 = scale_intrinsics(K, 1/4) maps it there
+    W, H = IMAGE
+    Wq, Hq = W // 4, H // 4
+    K4 = scale_intrinsics(K, Wq / W, Hq / H)[0]
+    z = 1.2
+    x = (7 - K4[0, 2].item()) / K4[0, 0].item() * z
+    y = (3 - K4[1, 2].item()) / K4[1, 1].item() * z
+    cells = make_grid(torch.tensor([[x, y, z]], dtype=F64), (1, 1, 1), 0.01)
+    fmap = torch.rand(1, 2, Hq, Wq, dtype=F64, generator=torch.Generator().manual_seed(0))
+    out = sample_view([fmap], K, IMAGE, EYE, cells)
+    torch.testing.assert_close(out[0, :, 0, 0, 0], fmap[0, :, 3, 7], atol=1e-12, rtol=0)
+
+
+def test_outside_and_behind_cells_get_fill_value():
+    W, H = IMAGE
+    fmap = torch.ones(1, 3, H, W, dtype=F64)
+    behind = make_grid(torch.tensor([[0.0, 0.0, -1.0]], dtype=F64), (2, 2, 2), 0.05)
+    out = sample_view([fmap], K, IMAGE, EYE, behind, fill_value=-7.0)
+    assert torch.all(out == -7.0)
+    # a wide row along x at 1 m: pixel u = 60 + 400 x; inside iff -0.5 <= u <= 120.5
+    row = make_grid(torch.tensor([[0.0, 0.0, 1.0]], dtype=F64), (1, 1, 41), 0.01)
+    out = sample_view([fmap], K, IMAGE, EYE, row, fill_value=-7.0)[0, 0, 0, 0]  # (41,)
+    u = 60 + 400 * row[0, 0, 0, :, 0]
+    inside = (u >= -0.5) & (u <= W - 0.5)
+    assert 0 < inside.sum() < 41
+    torch.testing.assert_close(out, torch.where(inside, 1.0, -7.0).to(F64))
+    # the query camera at x = 1 sees nothing of a grid placed behind it (x > 1)
+    beyond = make_grid(torch.tensor([[1.5, 0.0, 1.0]], dtype=F64), (2, 2, 2), 0.1)
+    out = sample_view([fmap], K, IMAGE, T_QUERY_REF, beyond, fill_value=-7.0)
+    assert torch.all(out == -7.0)
+
+
+def test_sample_view_gradcheck_float64():
+    g = torch.Generator().manual_seed(1)
+    Wi, Hi = 9, 7
+    image = (18, 14)
+    K_small = torch.tensor([[20.0, 0.0, 8.5], [0.0, 20.0, 6.5], [0.0, 0.0, 1.0]], dtype=F64)[None]
+    cells = make_grid(torch.tensor([[0.02, -0.01, 1.0]], dtype=F64), (2, 2, 3), 0.07)
+    cells = cells + 0.003 * torch.randn(cells.shape, generator=g, dtype=F64)  # off pixel centres
+    fmap = torch.randn(1, 2, Hi, Wi, generator=g, dtype=F64, requires_grad=True)
+    T = make_transform(torch.eye(3, dtype=F64), torch.tensor([0.01, 0.02, 0.05], dtype=F64))[None]
+    T = T.clone().requires_grad_()
+    cells = cells.clone().requires_grad_()
+
+    def f(fm, c, t):
+        return sample_view([fm], K_small, image, t, c, fill_value=0.5)
+
+    out = f(fmap, cells, T)
+    assert (out == 0.5).sum() < out.numel() // 4  # mostly inside: the check is meaningful
+    assert torch.autograd.gradcheck(f, (fmap, cells, T))
+
+
+def test_sample_view_rejects_bad_input():
+    fmap = torch.zeros(1, 1, 10, 10)
+    cells = make_grid(torch.zeros(1, 3), (2, 2, 2), 0.01)
+    with pytest.raises(ValueError, match="K"):
+        sample_view([fmap], torch.eye(3), (10, 10), torch.eye(4)[None], cells)
+    with pytest.raises(ValueError, match="T_cam_ref"):
+        sample_view([fmap], torch.eye(3)[None], (10, 10), torch.eye(4), cells)
+    with pytest.raises(ValueError, match="feature_maps"):
+        sample_view(
+            [torch.zeros(2, 1, 10, 10)], torch.eye(3)[None], (10, 10), torch.eye(4)[None], cells
+        )
+    with pytest.raises(ValueError, match="cells_ref"):
+        sample_view([fmap], torch.eye(3)[None], (10, 10), torch.eye(4)[None], cells[..., :2])
+    with pytest.raises(ValueError, match="views"):
+        build_volume([], (10, 10), cells)
