@@ -1,0 +1,396 @@
+"""Render datasets of two-view pairs in the BOP format: scenes as short camera trajectories.
+
+For each scene ``i`` of a split, ``TabletopScene.reset(base_seed + i)`` randomises the
+tabletop and a camera walks ``views_per_scene`` steps on a shell around the target (a
+random walk in 3D whose step lengths, the adjacent-view baselines, are uniform in
+``[min_baseline_m, 2 * mean_baseline_m - min_baseline_m]``: mean 0.17 m and minimum
+0.004 m by default, the paper's statistics). Each camera looks at the target centre with a
+small random offset. Views are written as BOP scene ``i`` (see ``estimator.bop``) and the
+target's mesh into ``{out}/models``.
+
+Seeds: scene ``i`` uses seed ``base_seed + i``. The default base seed is 0 for splits whose
+name starts with ``train`` and 1_000_000 otherwise (``test``, ``test_occluded``, ...), so
+train and test scenes never share a seed (up to a million training scenes).
+
+Resuming: a scene is complete when its ``.done`` marker exists (written after its JSONs);
+complete scenes are skipped, incomplete ones are cleared and rewritten. Every file is
+written atomically, so a killed writer leaves no corrupt file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from tqdm import tqdm
+
+from envs.camera import look_at
+from envs.scene import SceneConfig, TabletopScene
+from estimator import bop
+from estimator.geometry import invert_transform
+from estimator.objects import ObjectModel
+
+__all__ = [
+    "DatasetStats",
+    "TrajectoryConfig",
+    "default_base_seed",
+    "load_target",
+    "occluded_scene_config",
+    "render_dataset",
+    "sample_trajectory",
+]
+
+TEST_BASE_SEED = 1_000_000
+LMO_MODELS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo" / "models"
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Camera trajectory of one scene (all lengths in metres)."""
+
+    mean_baseline_m: float = 0.17
+    """Mean distance between adjacent camera centres (the paper: 0.17 m)."""
+    min_baseline_m: float = 0.004
+    """Smallest distance between adjacent camera centres (the paper: 0.004 m)."""
+    distance_m: tuple[float, float] = (0.45, 0.75)
+    """Range of the camera's distance from the target centre."""
+    elevation_deg: tuple[float, float] = (25.0, 65.0)
+    """Range of the camera's elevation above the table plane through the target centre."""
+    look_jitter_m: float = 0.01
+    """Half-width of the uniform offset of the look-at point from the target centre, per axis."""
+    min_visib_fract: float = 0.0
+    """Views where less of the target is visible are re-drawn (up to ``max_tries``)."""
+    max_tries: int = 50
+    """Proposals per step before giving up on ``min_visib_fract`` or the shell constraints."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_baseline_m <= self.mean_baseline_m:
+            raise ValueError(
+                "min_baseline_m, mean_baseline_m: expected 0 < min <= mean, got "
+                f"{self.min_baseline_m}, {self.mean_baseline_m}"
+            )
+        lo, hi = self.distance_m
+        if not 0 < lo <= hi:
+            raise ValueError(f"distance_m: expected 0 < low <= high, got {self.distance_m}")
+        lo, hi = self.elevation_deg
+        if not -90 <= lo <= hi <= 89:
+            raise ValueError(
+                f"elevation_deg: expected -90 <= low <= high < 90, got {self.elevation_deg}"
+            )
+        if not 0 <= self.min_visib_fract < 1:
+            raise ValueError(
+                f"min_visib_fract: expected a value in [0, 1), got {self.min_visib_fract}"
+            )
+        if self.max_tries < 1:
+            raise ValueError(f"max_tries: expected >= 1, got {self.max_tries}")
+
+    @property
+    def max_baseline_m(self) -> float:
+        """Largest step, ``2 * mean - min``."""
+        return 2.0 * self.mean_baseline_m - self.min_baseline_m
+
+
+class DatasetStats(NamedTuple):
+    """What :func:`render_dataset` wrote and measured.
+
+    Attributes:
+        split_dir: the split folder.
+        num_scenes: scenes in the requested range (complete on return).
+        scenes_rendered: scenes rendered by this call (the rest were complete already).
+        views_rendered: views rendered by this call.
+        views_per_s: rendering + writing throughput of this call (NaN if nothing rendered).
+        baseline_mean_m: mean adjacent-view baseline over all ``num_scenes`` scenes, metres.
+        baseline_min_m: smallest adjacent-view baseline, metres.
+        baseline_max_m: largest adjacent-view baseline, metres.
+        visib_fract_min: smallest visible fraction over all views.
+        visib_fract_max: largest visible fraction over all views.
+    """
+
+    split_dir: Path
+    num_scenes: int
+    scenes_rendered: int
+    views_rendered: int
+    views_per_s: float
+    baseline_mean_m: float
+    baseline_min_m: float
+    baseline_max_m: float
+    visib_fract_min: float
+    visib_fract_max: float
+
+
+def default_base_seed(split: str) -> int:
+    """0 for ``train*`` splits, 1_000_000 for every other split."""
+    return 0 if split.startswith("train") else TEST_BASE_SEED
+
+
+def load_target(
+    object_name: str, lmo_models_dir: Path | str = LMO_MODELS
+) -> tuple[ObjectModel, int]:
+    """The target object and its BOP id.
+
+    Args:
+        object_name: a built-in name (``envs.builtin_object_names()``) or ``lmo:<obj_id>``
+            for a real LM-O mesh from ``lmo_models_dir``.
+        lmo_models_dir: the LM-O ``models`` folder.
+
+    Returns:
+        The object and its BOP id: the LM-O id, or ``1 + index`` in ``builtin_object_names()``.
+    """
+    from envs.objects import builtin_object, builtin_object_names
+
+    if object_name.startswith("lmo:"):
+        try:
+            obj_id = int(object_name[4:])
+        except ValueError as e:
+            raise ValueError(f"object_name: expected lmo:<integer id>, got {object_name!r}") from e
+        if not Path(lmo_models_dir).is_dir():
+            raise FileNotFoundError(f"{lmo_models_dir}: LM-O models folder not found")
+        return ObjectModel.from_bop(lmo_models_dir, obj_id), obj_id
+    names = builtin_object_names()
+    return builtin_object(object_name), names.index(object_name) + 1
+
+
+def occluded_scene_config(config: SceneConfig) -> SceneConfig:
+    """``config`` with 4 to 6 distractors placed against the target (for occlusion)."""
+    return dataclasses.replace(
+        config,
+        min_distractors=max(config.min_distractors, 4),
+        max_distractors=max(config.max_distractors, 6),
+        distractor_distance_m=(0.0, 0.06),  # pushed out to just touch the target
+    )
+
+
+def _on_shell(p: np.ndarray, center: np.ndarray, cfg: TrajectoryConfig) -> bool:
+    d = p - center
+    r = float(np.linalg.norm(d))
+    if not cfg.distance_m[0] <= r <= cfg.distance_m[1]:
+        return False
+    elev = math.degrees(math.asin(d[2] / r))
+    return cfg.elevation_deg[0] <= elev <= cfg.elevation_deg[1]
+
+
+def sample_trajectory(
+    rng: np.random.Generator, center: np.ndarray, num_views: int, cfg: TrajectoryConfig
+) -> list[np.ndarray]:
+    """Camera poses of a random walk on the shell around ``center`` (no rendering).
+
+    The first camera is uniform on the shell (distance, elevation, azimuth ranges); each
+    next one moves by a step length uniform in ``[min_baseline_m, max_baseline_m]`` in a
+    random direction that keeps it on the shell (re-drawn up to ``max_tries`` times, then
+    the step is halved). Every camera looks at ``center`` plus a uniform offset of at
+    most ``look_jitter_m`` per axis, image up along world +z.
+
+    Args:
+        rng: the random generator.
+        center: (3,) target centre, world frame, metres.
+        num_views: number of cameras M >= 1.
+        cfg: trajectory settings.
+
+    Returns:
+        M (4, 4) ``T_world_cam`` poses (OpenCV camera frame).
+    """
+    positions = [_start_position(rng, center, cfg)]
+    for _ in range(num_views - 1):
+        positions.append(_step(rng, positions[-1], center, cfg, _step_length(rng, cfg)))
+    return [_look(rng, p, center, cfg) for p in positions]
+
+
+def _start_position(
+    rng: np.random.Generator, center: np.ndarray, cfg: TrajectoryConfig
+) -> np.ndarray:
+    d = rng.uniform(*cfg.distance_m)
+    e = math.radians(rng.uniform(*cfg.elevation_deg))
+    a = rng.uniform(-math.pi, math.pi)
+    return center + d * np.array(
+        [math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)]
+    )
+
+
+def _step_length(rng: np.random.Generator, cfg: TrajectoryConfig) -> float:
+    return float(rng.uniform(cfg.min_baseline_m, cfg.max_baseline_m))
+
+
+def _step(
+    rng: np.random.Generator,
+    p: np.ndarray,
+    center: np.ndarray,
+    cfg: TrajectoryConfig,
+    length: float,
+) -> np.ndarray:
+    while True:
+        for _ in range(cfg.max_tries):
+            u = rng.normal(size=3)
+            q = p + length * u / np.linalg.norm(u)
+            if _on_shell(q, center, cfg):
+                return q
+        length *= 0.5  # the shell is too thin for this step here; rare with the defaults
+
+
+def _look(
+    rng: np.random.Generator, p: np.ndarray, center: np.ndarray, cfg: TrajectoryConfig
+) -> np.ndarray:
+    offset = (
+        rng.uniform(-cfg.look_jitter_m, cfg.look_jitter_m, size=3) if cfg.look_jitter_m else 0.0
+    )
+    return look_at(p, center + offset)
+
+
+def _render_scene(
+    scene: TabletopScene,
+    split_dir: Path,
+    scene_id: int,
+    seed: int,
+    num_views: int,
+    obj_id: int,
+    cfg: TrajectoryConfig,
+    writer: ThreadPoolExecutor,
+    bar: tqdm,
+) -> None:
+    """Render one scene; PNG encoding and writing overlap the rendering (``writer`` threads)."""
+    bop.clear_scene(split_dir, scene_id)
+    scene.reset(seed)
+    rng = np.random.default_rng([seed, 1])  # the trajectory's own stream
+    center = scene.target_center_world
+    pending: dict[int, Future] = {}
+    p_prev = None
+    for im_id in range(num_views):
+        for _ in range(cfg.max_tries):  # re-draw views that show too little of the target
+            if p_prev is None:
+                p = _start_position(rng, center, cfg)
+            else:
+                p = _step(rng, p_prev, center, cfg, _step_length(rng, cfg))
+            view = scene.render(_look(rng, p, center, cfg))
+            if (view.visib_fract or 0.0) >= cfg.min_visib_fract:
+                break
+        pending[im_id] = writer.submit(bop.write_view, split_dir, scene_id, im_id, view, obj_id)
+        p_prev = p
+        bar.update(1)
+    records = {im_id: f.result() for im_id, f in pending.items()}  # re-raises write errors
+    bop.finish_scene(split_dir, scene_id, records)
+
+
+def _write_models_once(root: Path, obj: ObjectModel, obj_id: int) -> None:
+    models = root / "models"
+    info = models / "models_info.json"
+    if (models / f"obj_{obj_id:06d}.ply").is_file() and info.is_file():
+        if str(obj_id) in json.loads(info.read_text()):
+            return
+    bop.write_models(models, [obj], obj_ids=[obj_id])
+
+
+def _write_camera_json(root: Path, config: SceneConfig, K: np.ndarray) -> None:
+    path = root / "camera.json"
+    if path.is_file():
+        return
+    cam = {
+        "cx": float(K[0, 2]), "cy": float(K[1, 2]), "fx": float(K[0, 0]), "fy": float(K[1, 1]),
+        "depth_scale": 0.1, "width": config.width, "height": config.height,
+    }  # fmt: skip
+    bop._atomic_write_json(path, cam)
+
+
+def _split_statistics(split_dir: Path, num_scenes: int) -> tuple[list[float], list[float]]:
+    baselines: list[float] = []
+    visib: list[float] = []
+    for scene_id in range(num_scenes):
+        metas = bop.read_scene_meta(split_dir / f"{scene_id:06d}")
+        centres = [invert_transform(m.T_cam_world)[:3, 3] for m in metas]
+        baselines += [
+            float(np.linalg.norm(b - a)) for a, b in zip(centres[:-1], centres[1:], strict=True)
+        ]
+        visib += [m.visib_fract for m in metas if m.visib_fract is not None]
+    return baselines, visib
+
+
+def render_dataset(
+    out_dir: Path | str,
+    object_name: str = "mug",
+    num_scenes: int = 10,
+    views_per_scene: int = 8,
+    seed: int | None = None,
+    scene_config: SceneConfig | None = None,
+    trajectory: TrajectoryConfig = TrajectoryConfig(),
+    split: str = "train",
+    occluded: bool = False,
+    progress: bool = True,
+) -> DatasetStats:
+    """Render (or resume) a BOP dataset split of camera trajectories around one target.
+
+    Args:
+        out_dir: dataset root; writes ``{out_dir}/{split}/{scene_id:06d}/``,
+            ``{out_dir}/models/`` and ``{out_dir}/camera.json``.
+        object_name: built-in name or ``lmo:<obj_id>`` (see :func:`load_target`).
+        num_scenes: scenes 0 .. num_scenes - 1 of the split.
+        views_per_scene: views M per scene (M - 1 adjacent pairs).
+        seed: base seed (scene ``i`` uses ``seed + i``); default :func:`default_base_seed`.
+        scene_config: scene settings (image size, distractors, shadows, ...); default
+            ``SceneConfig()``.
+        trajectory: camera trajectory settings (baselines, shell, look-at jitter).
+        split: split folder name (``train``, ``test``, ``test_occluded``, ...).
+        occluded: put 4-6 distractors against the target (:func:`occluded_scene_config`),
+            draw cameras lower (elevation 10-40 degrees) and re-draw views with visible
+            fraction under 0.1, so the visible fraction spreads over 0.1-1.0.
+        progress: show a tqdm progress bar (views).
+
+    Returns:
+        What was written and measured (baselines over the whole split range).
+    """
+    if num_scenes < 1 or views_per_scene < 1:
+        raise ValueError(
+            f"num_scenes, views_per_scene: expected >= 1, got {num_scenes}, {views_per_scene}"
+        )
+    root = Path(out_dir)
+    split_dir = root / split
+    base_seed = default_base_seed(split) if seed is None else int(seed)
+    if scene_config is None:
+        scene_config = SceneConfig()
+    if occluded:
+        scene_config = occluded_scene_config(scene_config)
+        trajectory = dataclasses.replace(
+            trajectory,
+            elevation_deg=(10.0, 40.0),
+            min_visib_fract=max(trajectory.min_visib_fract, 0.1),
+        )
+    obj, obj_id = load_target(object_name)
+    todo = [i for i in range(num_scenes) if not bop.is_scene_complete(split_dir, i)]
+    scene = None
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=2) as writer, tqdm(
+        total=len(todo) * views_per_scene, desc=f"{split} {object_name}", unit="view",
+        disable=not progress,
+    ) as bar:  # fmt: skip
+        for scene_id in todo:
+            if scene is None:  # built only when something is left to render
+                scene = TabletopScene(obj, scene_config)
+                _write_models_once(root, obj, obj_id)
+                _write_camera_json(root, scene_config, scene.K)
+                t0 = time.perf_counter()
+            _render_scene(
+                scene, split_dir, scene_id, base_seed + scene_id, views_per_scene, obj_id,
+                trajectory, writer, bar,
+            )  # fmt: skip
+    elapsed = time.perf_counter() - t0
+    if scene is not None:
+        scene.close()
+    n_views = len(todo) * views_per_scene
+    baselines, visib = _split_statistics(split_dir, num_scenes)
+    nan = float("nan")
+    return DatasetStats(
+        split_dir=split_dir,
+        num_scenes=num_scenes,
+        scenes_rendered=len(todo),
+        views_rendered=n_views,
+        views_per_s=n_views / elapsed if n_views else nan,
+        baseline_mean_m=float(np.mean(baselines)) if baselines else nan,
+        baseline_min_m=float(np.min(baselines)) if baselines else nan,
+        baseline_max_m=float(np.max(baselines)) if baselines else nan,
+        visib_fract_min=float(np.min(visib)) if visib else nan,
+        visib_fract_max=float(np.max(visib)) if visib else nan,
+    )

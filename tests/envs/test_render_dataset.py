@@ -1,0 +1,124 @@
+"""render_dataset: GT that matches the written masks, resumable writing, baseline settings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs.dataset import TrajectoryConfig, render_dataset, sample_trajectory
+from envs.scene import SceneConfig
+from estimator import bop
+from estimator.data import PairDataset
+from estimator.geometry import invert_transform, project, transform_points
+from estimator.objects import ObjectModel
+
+pytestmark = pytest.mark.filterwarnings("ignore:depth beyond")
+
+
+def _snapshot(root):
+    return {
+        str(p.relative_to(root)): (p.stat().st_mtime_ns, p.read_bytes())
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    kwargs = dict(
+        out_dir=root, object_name="mug", num_scenes=2, views_per_scene=3,
+        scene_config=SceneConfig(width=64, height=48), progress=False,
+    )  # fmt: skip
+    stats = render_dataset(**kwargs)
+    return root, kwargs, stats
+
+
+def test_layout_and_stats(dataset):
+    root, _, stats = dataset
+    assert stats.scenes_rendered == 2 and stats.views_rendered == 6
+    for scene_id in (0, 1):
+        assert bop.is_scene_complete(root / "train", scene_id)
+    assert (root / "models" / "models_info.json").is_file()
+    assert (root / "models" / "obj_000008.ply").is_file()  # mug: 1 + index in the names
+    assert (root / "camera.json").is_file()
+    cfg = TrajectoryConfig()
+    assert cfg.min_baseline_m <= stats.baseline_min_m <= stats.baseline_max_m <= cfg.max_baseline_m
+
+
+def test_projected_model_points_land_in_masks(dataset):
+    root, _, _ = dataset
+    obj = ObjectModel.from_bop(root / "models", 8)
+    for scene_dir in bop.list_scene_dirs(root / "train"):
+        views = bop.read_scene(scene_dir)
+        assert len(views) == 3
+        for v in views:
+            uv, z = project(transform_points(v.T_cam_obj, obj.points), v.K)
+            assert np.all(z > 0)
+            px = np.round(uv).astype(int)
+            inside = (px[:, 0] >= 0) & (px[:, 0] < 64) & (px[:, 1] >= 0) & (px[:, 1] < 48)
+            assert inside.mean() > 0.9
+            px = px[inside]
+            # 1-pixel tolerance at this tiny resolution: dilate the mask by one pixel
+            m = v.mask.copy()
+            m[1:] |= v.mask[:-1]
+            m[:-1] |= v.mask[1:]  # noqa: E702
+            m[:, 1:] |= v.mask[:, :-1]
+            m[:, :-1] |= v.mask[:, 1:]  # noqa: E702
+            assert m[px[:, 1], px[:, 0]].mean() > 0.98
+            assert np.all(v.mask_visib <= v.mask)
+            assert v.depth is not None and np.all(v.depth[v.mask_visib] > 0)
+
+
+def test_seeds_and_dataset_loader(dataset):
+    root, _, _ = dataset
+    ds = PairDataset(root / "train", obj_id=8, image_size=(32, 24))
+    assert len(ds) == 4  # 2 scenes x 2 adjacent pairs
+    assert 0.0 < float(ds[0].baseline_m) < TrajectoryConfig().max_baseline_m + 1e-6
+    # scenes differ (seed = base seed + scene id)
+    a, b = (bop.read_scene(d)[0] for d in bop.list_scene_dirs(root / "train"))
+    assert not np.allclose(a.T_cam_world, b.T_cam_world)
+
+
+def test_second_run_changes_nothing(dataset):
+    root, kwargs, _ = dataset
+    before = _snapshot(root)
+    stats = render_dataset(**kwargs)
+    assert stats.scenes_rendered == 0 and stats.views_rendered == 0
+    assert _snapshot(root) == before
+
+
+def test_incomplete_scene_is_rewritten(tmp_path):
+    kwargs = dict(
+        out_dir=tmp_path, object_name="box", num_scenes=1, views_per_scene=2,
+        scene_config=SceneConfig(width=32, height=24, max_distractors=0), progress=False,
+        split="test",
+    )  # fmt: skip
+    render_dataset(**kwargs)
+    scene = tmp_path / "test" / "000000"
+    first = (scene / "scene_gt.json").read_bytes()
+    (scene / ".done").unlink()  # as if killed before the end
+    (scene / "rgb" / "000001.png").write_bytes(b"half a file")
+    (scene / ".scene_gt.json.123.tmp").write_bytes(b"{")
+    stats = render_dataset(**kwargs)
+    assert stats.scenes_rendered == 1
+    assert (scene / "scene_gt.json").read_bytes() == first  # same seed, same scene
+    assert len(bop.read_scene(scene)) == 2
+    assert not list(scene.glob(".*.tmp"))
+
+
+def test_trajectory_baseline_statistics():
+    cfg = TrajectoryConfig()
+    rng = np.random.default_rng(0)
+    center = np.array([0.0, 0.0, 0.05])
+    poses = sample_trajectory(rng, center, 2000, cfg)
+    c = np.array([T[:3, 3] for T in poses])
+    steps = np.linalg.norm(np.diff(c, axis=0), axis=1)
+    assert steps.mean() == pytest.approx(0.17, abs=0.01)
+    assert 0.004 <= steps.min() < 0.006
+    r = np.linalg.norm(c - center, axis=1)
+    assert r.min() >= 0.45 - 1e-9 and r.max() <= 0.75 + 1e-9
+    # every camera looks at the target centre (within the jitter)
+    for T in poses[:50]:
+        p = transform_points(invert_transform(T), center[None])[0]
+        assert np.degrees(np.arctan2(np.linalg.norm(p[:2]), p[2])) < 3.0
