@@ -1,0 +1,667 @@
+"""``TabletopScene``: a MuJoCo tabletop built once with ``MjSpec``, re-randomised in place.
+
+The scene holds a table (its top is the world plane z = 0), the target object, a pool of
+distractor objects compiled once (inactive ones parked far below the floor and hidden),
+two directional lights and one camera whose pose is set at render time.
+
+Geom groups (``MjvOption.geomgroup``):
+    0: table and floor;  1: active distractors;  2: target (visual meshes);
+    3: collision shapes (never drawn);  4: parked distractors (never drawn).
+
+Conventions: metres, world z up, OpenCV camera frame for every ``T_world_cam`` /
+``T_cam_world``; the MuJoCo camera flip happens only in ``estimator.geometry``.
+
+Importing ``envs.scene`` runs ``envs/__init__`` first, which sets ``MUJOCO_GL=egl`` (when
+unset) before ``mujoco`` is loaded here; a process that imported ``mujoco`` earlier without
+``MUJOCO_GL`` gets a ``RuntimeError`` saying so when the renderer is created.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from envs.camera import intrinsics_from_fovy, sample_view_on_cap
+from estimator.geometry import (
+    check_rigid,
+    invert_transform,
+    make_transform,
+    mujoco_to_opencv_camera,
+    opencv_to_mujoco_camera,
+    project,
+    transform_points,
+)
+from estimator.objects import ObjectModel
+from estimator.types import View
+
+_OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
+GROUP_STATIC, GROUP_DISTRACTOR, GROUP_TARGET, GROUP_COLLISION, GROUP_HIDDEN = range(5)
+
+# Primitive distractors: (name, MuJoCo geom type, size as MuJoCo expects it, metres).
+_PRIMITIVES = (
+    ("prim_box", mujoco.mjtGeom.mjGEOM_BOX, (0.03, 0.02, 0.05)),
+    ("prim_cube", mujoco.mjtGeom.mjGEOM_BOX, (0.025, 0.025, 0.025)),
+    ("prim_cylinder", mujoco.mjtGeom.mjGEOM_CYLINDER, (0.035, 0.06, 0.0)),
+    ("prim_tall_cylinder", mujoco.mjtGeom.mjGEOM_CYLINDER, (0.022, 0.09, 0.0)),
+    ("prim_sphere", mujoco.mjtGeom.mjGEOM_SPHERE, (0.035, 0.0, 0.0)),
+    ("prim_capsule", mujoco.mjtGeom.mjGEOM_CAPSULE, (0.022, 0.05, 0.0)),
+)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Settings of a ``TabletopScene`` (image, randomisation ranges, physics)."""
+
+    width: int = 320
+    """Image width in pixels."""
+    height: int = 240
+    """Image height in pixels."""
+    fovy_deg: float = 45.0
+    """Vertical field of view of the camera, degrees (MuJoCo's ``fovy``)."""
+    min_distractors: int = 0
+    """Fewest distractor objects placed per scene."""
+    max_distractors: int = 6
+    """Most distractor objects placed per scene (capped by the pool size)."""
+    shadows: bool = False
+    """Whether the key light casts shadows (slower rendering)."""
+    antialias: bool = False
+    """Multi-sample anti-aliasing (4 samples) of the rgb image; off is faster."""
+    builtin_distractors: bool = True
+    """Whether the built-in objects other than the target join the distractor pool."""
+    table_half_size: tuple[float, float] = (0.6, 0.45)
+    """Half extents (x, y) of the table top, metres; the top is the plane z = 0."""
+    table_tint: tuple[float, float] = (0.35, 1.0)
+    """Range of each RGB channel of the table material's tint (multiplies its texture)."""
+    table_texrepeat: tuple[float, float] = (3.0, 12.0)
+    """Range of the table texture's repetitions over the table top."""
+    target_xy_m: float = 0.05
+    """Half-width of the square around the table centre where the target is dropped, metres."""
+    distractor_distance_m: tuple[float, float] = (0.08, 0.20)
+    """Range of the horizontal distance from the target centre to a distractor's, metres
+    (pushed out where the two bounding circles would overlap)."""
+    drop_height_m: float = 0.01
+    """Height of an object's lowest point above the table when it is dropped, metres."""
+    settle_time_s: float = 0.3
+    """Least simulated time the objects settle under physics after the drop, seconds."""
+    max_settle_time_s: float = 0.8
+    """Most simulated settling time, seconds: settling stops earlier once every body is at
+    rest (speed below ``rest_speed``), checked every 0.05 s after ``settle_time_s``."""
+    rest_speed: float = 0.02
+    """Largest speed of a body (m/s, or rad/s about its centre) counted as at rest."""
+    timestep_s: float = 0.002
+    """Physics time step, seconds."""
+    light_elevation_deg: tuple[float, float] = (35.0, 85.0)
+    """Range of the key light's elevation above the table, degrees."""
+    light_diffuse: tuple[float, float] = (0.45, 0.9)
+    """Range of the key light's diffuse intensity (grey level)."""
+    light_ambient: tuple[float, float] = (0.15, 0.35)
+    """Range of the ambient light intensity (grey level)."""
+    shadow_size: int = 1024
+    """Shadow map size in texels (used only when ``shadows``)."""
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+                raise ValueError(
+                    f"{name}: expected a positive integer number of pixels, got {value!r}"
+                )
+        if not 0.0 < self.fovy_deg < 180.0:
+            raise ValueError(f"fovy_deg: expected a value in (0, 180), got {self.fovy_deg}")
+        if not 0 <= self.min_distractors <= self.max_distractors:
+            raise ValueError(
+                "min_distractors, max_distractors: expected 0 <= min <= max, got "
+                f"{self.min_distractors}, {self.max_distractors}"
+            )
+        if not (0 <= self.settle_time_s <= self.max_settle_time_s and self.timestep_s > 0):
+            raise ValueError(
+                "settle_time_s, max_settle_time_s, timestep_s: expected 0 <= settle <= max_settle "
+                f"and timestep > 0, got {self.settle_time_s}, {self.max_settle_time_s}, "
+                f"{self.timestep_s}"
+            )
+
+
+class _Body(NamedTuple):
+    """Indices of one free body of the compiled model."""
+
+    name: str
+    body_id: int
+    qpos_adr: int
+    visual_geoms: np.ndarray  # (G,) int geom ids drawn when active
+    collision_geoms: np.ndarray  # (C,) int geom ids that collide when active
+    hull_local: np.ndarray  # (P, 3) collision vertices, body frame, metres (for drop heights)
+    radius_xy: float  # horizontal bounding radius about the body origin, metres
+
+
+def _add_object_body(
+    spec: mujoco.MjSpec, name: str, obj: ObjectModel, visual_group: int, density: float = 400.0
+) -> None:
+    """Add ``obj`` on a free joint: visual meshes (no contact) plus convex collision meshes."""
+    body = spec.worldbody.add_body(name=name)
+    body.add_freejoint(name=f"{name}_free")
+    lo, hi = np.asarray(obj.mesh.bounds, dtype=np.float64)
+    ext = np.maximum(hi - lo, 1e-3)
+    volume = float(obj.mesh.convex_hull.volume) if len(obj.mesh.vertices) >= 4 else 0.0
+    mass = float(np.clip(density * volume, 0.02, 2.0))
+    body.explicitinertial = True
+    body.mass = mass
+    body.ipos = (lo + hi) / 2.0
+    sq = ext**2
+    body.inertia = mass / 12.0 * (sq.sum() - sq)  # solid box of the bounding-box size
+    for i, part in enumerate(obj.visual_parts):
+        mesh = spec.add_mesh(name=f"{name}_vis{i}")
+        mesh.uservert = np.asarray(part.vertices, dtype=np.float32).ravel()
+        mesh.userface = np.asarray(part.faces, dtype=np.int32).ravel()
+        mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+        body.add_geom(
+            name=f"{name}_vis{i}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mesh.name,
+            contype=0,
+            conaffinity=0,
+            group=visual_group,
+            rgba=np.asarray(part.rgba, dtype=np.float64),
+        )
+    pieces = list(obj.collision_parts) or [np.asarray(obj.mesh.vertices)]
+    for i, verts in enumerate(pieces):
+        mesh = spec.add_mesh(name=f"{name}_col{i}")
+        mesh.uservert = np.asarray(verts, dtype=np.float32).ravel()
+        body.add_geom(
+            name=f"{name}_col{i}",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=mesh.name,
+            group=GROUP_COLLISION,
+            rgba=(0.5, 0.5, 0.5, 1.0),
+        )
+
+
+def _add_primitive_body(spec: mujoco.MjSpec, name: str, geom_type, size) -> None:
+    body = spec.worldbody.add_body(name=name)
+    body.add_freejoint(name=f"{name}_free")
+    body.add_geom(
+        name=f"{name}_geom",
+        type=geom_type,
+        size=size,
+        density=400.0,
+        group=GROUP_DISTRACTOR,
+        rgba=(0.6, 0.6, 0.6, 1.0),
+    )
+
+
+def _add_statics(spec: mujoco.MjSpec, config: SceneConfig) -> list[str]:
+    """Table, floor, sky, lights and the camera; returns the table material names."""
+    hx, hy = config.table_half_size
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        rgb1=(0.55, 0.6, 0.65),
+        rgb2=(0.15, 0.15, 0.18),
+        width=64,
+        height=384,
+    )
+    textures = {
+        "checker": dict(
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=(0.9,) * 3, rgb2=(0.6,) * 3
+        ),
+        "speckle": dict(
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+            rgb1=(0.85,) * 3,
+            rgb2=(0.85,) * 3,
+            mark=mujoco.mjtMark.mjMARK_RANDOM,
+            markrgb=(0.45,) * 3,
+            random=0.08,
+        ),
+        "grid": dict(
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            rgb1=(0.85,) * 3,
+            rgb2=(0.85,) * 3,
+            mark=mujoco.mjtMark.mjMARK_EDGE,
+            markrgb=(0.35,) * 3,
+        ),
+    }
+    materials = []
+    for tex_name, kwargs in textures.items():
+        spec.add_texture(
+            name=tex_name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=128, height=128, **kwargs
+        )
+        mat = spec.add_material(name=f"table_{tex_name}", texrepeat=(6.0, 6.0))
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex_name
+        materials.append(mat.name)
+    spec.add_material(name="table_plain")
+    materials.append("table_plain")
+    spec.add_material(name="floor", rgba=(0.3, 0.3, 0.32, 1.0))
+
+    world = spec.worldbody
+    world.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=(hx, hy, 0.02),
+        pos=(0.0, 0.0, -0.02),
+        material=materials[0],
+        group=GROUP_STATIC,
+        friction=(0.8, 0.005, 0.0001),
+    )
+    # Visual only: a plane collides as an infinite half-space, which would catch parked bodies.
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=(6.0, 6.0, 0.1),
+        pos=(0.0, 0.0, -0.75),
+        material="floor",
+        contype=0,
+        conaffinity=0,
+        group=GROUP_STATIC,
+    )
+    for name in ("key", "fill"):
+        world.add_light(
+            name=name,
+            type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+            pos=(0.0, 0.0, 2.0),
+            dir=(0.0, 0.0, -1.0),
+            castshadow=bool(config.shadows and name == "key"),
+        )
+    world.add_camera(name="cam", pos=(0.0, 0.0, 1.0), fovy=config.fovy_deg)
+    return materials
+
+
+def _hsv_rgba(rng: np.random.Generator) -> np.ndarray:
+    h, s, v = rng.uniform(0.0, 1.0), rng.uniform(0.25, 1.0), rng.uniform(0.25, 1.0)
+    return np.array([*colorsys.hsv_to_rgb(h, s, v), 1.0])
+
+
+class TabletopScene:
+    """A randomised tabletop with one target object, rendered from any camera pose.
+
+    Build once (``MjSpec`` compile, renderer), then ``reset(seed)`` re-randomises the same
+    compiled model in place (milliseconds) and ``render(T_world_cam)`` returns a ``View``.
+
+    Attributes:
+        target: the target object.
+        config: the scene settings.
+        model: the compiled ``mujoco.MjModel`` (the same object for the scene's lifetime).
+        data: its ``mujoco.MjData``.
+    """
+
+    def __init__(self, target: ObjectModel | str, config: SceneConfig = SceneConfig()) -> None:
+        """Build the scene.
+
+        Args:
+            target: the target object, or the name of a built-in object.
+            config: the scene settings.
+        """
+        from envs.objects import builtin_object, builtin_object_names
+
+        if isinstance(target, str):
+            target = builtin_object(target)
+        if not isinstance(target, ObjectModel):
+            raise ValueError(
+                f"target: expected an ObjectModel or a name, got {type(target).__name__}"
+            )
+        self.target = target
+        self.config = config
+        self._renderer = None
+
+        spec = mujoco.MjSpec()
+        spec.modelname = "tabletop"
+        spec.option.timestep = config.timestep_s
+        spec.visual.global_.offwidth = config.width
+        spec.visual.global_.offheight = config.height
+        spec.visual.quality.offsamples = 4 if config.antialias else 0
+        spec.visual.quality.shadowsize = config.shadow_size
+        spec.visual.headlight.active = 0
+        spec.visual.map.znear = 0.01  # times stat.extent (1 m): 1 cm
+        spec.visual.map.zfar = 30.0  # 30 m
+        table_materials = _add_statics(spec, config)
+        _add_object_body(spec, "target", target, GROUP_TARGET)
+        pool: list[str] = []
+        if config.builtin_distractors:
+            for name in builtin_object_names():
+                if name != target.name:
+                    _add_object_body(spec, f"d_{name}", builtin_object(name), GROUP_DISTRACTOR)
+                    pool.append(f"d_{name}")
+        for name, geom_type, size in _PRIMITIVES:
+            _add_primitive_body(spec, name, geom_type, size)
+            pool.append(name)
+        self.model = spec.compile()
+        self.model.stat.extent = 1.0
+        self.model.stat.center[:] = 0.0
+        self.data = mujoco.MjData(self.model)
+
+        m = self.model
+        self._table_gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
+        self._table_matids = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, n) for n in table_materials]
+        )
+        self._light_ids = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, n) for n in ("key", "fill")
+        ]
+        self._cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
+        self._target = self._body_info("target")
+        self._pool = [self._body_info(name) for name in pool]
+        self.pool_names = [b.name for b in self._pool]
+        """Names of the distractor bodies (``d_<builtin>`` or ``prim_<shape>``)."""
+        self.active_distractors: list[str] = []
+        """Names of the distractors placed by the last ``reset``."""
+        self.settle_steps = 0
+        """Physics steps the last ``reset`` took to settle."""
+
+        self._target_lut = np.zeros(m.ngeom + 1, dtype=bool)  # index -1 (background) -> False
+        self._target_lut[self._target.visual_geoms] = True
+        self._opt_all = mujoco.MjvOption()
+        self._opt_all.geomgroup[:] = 0
+        self._opt_all.geomgroup[[GROUP_STATIC, GROUP_DISTRACTOR, GROUP_TARGET]] = 1
+        self._opt_target = mujoco.MjvOption()
+        self._opt_target.geomgroup[:] = 0
+        self._opt_target.geomgroup[GROUP_TARGET] = 1
+        self._K = intrinsics_from_fovy(config.fovy_deg, config.width, config.height)
+        self._far = float(m.vis.map.zfar * m.stat.extent)
+        try:
+            self._renderer = mujoco.Renderer(m, config.height, config.width)
+        except Exception as err:  # mujoco.FatalError, ImportError: no usable OpenGL backend
+            from mujoco.rendering.classic import gl_context
+
+            chosen = getattr(gl_context, "_MUJOCO_GL", "?")
+            raise RuntimeError(
+                f"could not create a MuJoCo renderer: MuJoCo picked its OpenGL backend when it was "
+                f"first imported, with MUJOCO_GL={chosen!r}. Set MUJOCO_GL=egl (or osmesa) before "
+                "mujoco is imported, e.g. `import envs` before `import mujoco`"
+            ) from err
+        self.reset(0)
+
+    # ------------------------------------------------------------------ build helpers
+
+    def _body_info(self, name: str) -> _Body:
+        m = self.model
+        body_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+        geoms = np.flatnonzero(m.geom_bodyid == body_id)
+        visual = geoms[m.geom_group[geoms] != GROUP_COLLISION]
+        collision = geoms[m.geom_contype[geoms] != 0]
+        hull = []
+        for g in collision:
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                mid = m.geom_dataid[g]
+                v = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+                R = Rotation.from_quat(m.geom_quat[g], scalar_first=True).as_matrix()
+                hull.append(v.astype(np.float64) @ R.T + m.geom_pos[g])
+            else:  # primitive: its bounding box corners (exact enough for a drop height)
+                corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+                half = m.geom_rbound[g] * np.ones(3)
+                if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+                    half = m.geom_size[g]
+                elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                    half = m.geom_size[g][[0, 0, 1]]
+                elif m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                    half = m.geom_size[g][[0, 0, 0]] + np.array([0, 0, m.geom_size[g][1]])
+                hull.append(corners * half + m.geom_pos[g])
+        hull_local = np.concatenate(hull, axis=0)
+        return _Body(
+            name=name,
+            body_id=int(body_id),
+            qpos_adr=int(m.jnt_qposadr[m.body_jntadr[body_id]]),
+            visual_geoms=visual,
+            collision_geoms=collision,
+            hull_local=hull_local,
+            radius_xy=float(np.linalg.norm(hull_local[:, :2], axis=1).max()),
+        )
+
+    # ------------------------------------------------------------------ randomisation
+
+    def reset(self, seed: int) -> None:
+        """Re-randomise the scene in place (no recompile) and let the objects settle.
+
+        Everything random is drawn from ``np.random.default_rng(seed)``: table material,
+        tint and texture scale, lights, target placement and yaw, the number, choice,
+        placement, yaw and colours of the distractors. The same seed gives the same scene
+        bit for bit.
+
+        Args:
+            seed: the scene's seed (a non-negative integer).
+        """
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+        cfg, m, d = self.config, self.model, self.data
+        rng = np.random.default_rng(int(seed))
+        mujoco.mj_resetData(m, d)
+
+        # Table.
+        matid = self._table_matids[rng.integers(len(self._table_matids))]
+        m.geom_matid[self._table_gid] = matid
+        m.mat_rgba[matid, :3] = rng.uniform(*cfg.table_tint, size=3)
+        m.mat_texrepeat[matid] = rng.uniform(*cfg.table_texrepeat)
+
+        # Lights: a key light from a random direction, a weak fill light opposite to it.
+        elev = math.radians(rng.uniform(*cfg.light_elevation_deg))
+        azim = rng.uniform(-math.pi, math.pi)
+        key_dir = -np.array(
+            [math.cos(elev) * math.cos(azim), math.cos(elev) * math.sin(azim), math.sin(elev)]
+        )
+        fill_dir = np.array([-key_dir[0], -key_dir[1], key_dir[2]])
+        diffuse = rng.uniform(*cfg.light_diffuse)
+        ambient = rng.uniform(*cfg.light_ambient)
+        for lid, direction, level, amb in (
+            (self._light_ids[0], key_dir, diffuse, ambient),
+            (self._light_ids[1], fill_dir, 0.3 * diffuse, 0.0),
+        ):
+            m.light_dir[lid] = direction
+            m.light_pos[lid] = -2.0 * direction
+            m.light_diffuse[lid] = level
+            m.light_ambient[lid] = amb
+            m.light_specular[lid] = 0.1
+
+        # Target near the table centre, upright with a random yaw.
+        placed: list[tuple[np.ndarray, float]] = []
+        xy = rng.uniform(-cfg.target_xy_m, cfg.target_xy_m, size=2)
+        yaw = rng.uniform(-math.pi, math.pi)
+        self._place(self._target, xy, yaw)
+        placed.append((xy, self._target.radius_xy))
+
+        # Distractors around the target; the rest parked below the floor, hidden.
+        n_max = min(cfg.max_distractors, len(self._pool))
+        k = int(rng.integers(min(cfg.min_distractors, n_max), n_max + 1))
+        chosen = set(rng.choice(len(self._pool), size=k, replace=False).tolist()) if k else set()
+        self.active_distractors = []
+        for i, body in enumerate(self._pool):
+            colours = np.stack([_hsv_rgba(rng) for _ in body.visual_geoms])
+            angle, dist, yaw = (
+                rng.uniform(-math.pi, math.pi),
+                rng.uniform(*cfg.distractor_distance_m),
+                rng.uniform(-math.pi, math.pi),
+            )
+            spot = None
+            if i in chosen:
+                for attempt in range(8):
+                    a = angle + attempt * 2.0 * math.pi / 8.0
+                    r = max(dist, self._target.radius_xy + body.radius_xy + 0.005)
+                    cand = xy + r * np.array([math.cos(a), math.sin(a)])
+                    if all(np.linalg.norm(cand - p) > rad + body.radius_xy for p, rad in placed):
+                        spot = cand
+                        break
+            active = spot is not None
+            m.geom_group[body.visual_geoms] = GROUP_DISTRACTOR if active else GROUP_HIDDEN
+            m.geom_contype[body.collision_geoms] = int(active)
+            m.geom_conaffinity[body.collision_geoms] = int(active)
+            m.geom_rgba[body.visual_geoms] = colours
+            if active:
+                self._place(body, spot, yaw)
+                placed.append((spot, body.radius_xy))
+                self.active_distractors.append(body.name)
+            else:
+                d.qpos[body.qpos_adr : body.qpos_adr + 7] = (3.0 * (i + 1), 20.0, -20.0, 1, 0, 0, 0)
+
+        self.settle_steps = self._settle()
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+
+    def _settle(self) -> int:
+        """Step the physics until the active bodies rest; return the number of steps."""
+        cfg, m, d = self.config, self.model, self.data
+        n_min = int(round(cfg.settle_time_s / cfg.timestep_s))
+        n_max = int(round(cfg.max_settle_time_s / cfg.timestep_s))
+        chunk = max(1, int(round(0.05 / cfg.timestep_s)))
+        active = [self._target] + [b for b in self._pool if b.name in self.active_distractors]
+        dofs = np.concatenate(
+            [np.arange(6) + m.jnt_dofadr[m.body_jntadr[b.body_id]] for b in active]
+        )
+        if n_min:
+            mujoco.mj_step(m, d, n_min)
+        steps = n_min
+        while steps < n_max and np.abs(d.qvel[dofs]).max() > cfg.rest_speed:
+            n = min(chunk, n_max - steps)
+            mujoco.mj_step(m, d, n)
+            steps += n
+        return steps
+
+    def _place(self, body: _Body, xy: np.ndarray, yaw: float) -> None:
+        """Put ``body`` upright with ``yaw`` so its lowest point is the drop height above z = 0."""
+        R = Rotation.from_euler("z", yaw)
+        z = self.config.drop_height_m - float(R.apply(body.hull_local)[:, 2].min())
+        x, y, zq, w = R.as_quat()  # scipy order (x, y, z, w)
+        self.data.qpos[body.qpos_adr : body.qpos_adr + 7] = (xy[0], xy[1], z, w, x, y, zq)
+
+    # ------------------------------------------------------------------ queries
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) float64 intrinsics of the rendered images."""
+        return self._K.copy()
+
+    @property
+    def T_world_obj(self) -> np.ndarray:
+        """(4, 4) float64 pose of the target object in the world (after settling)."""
+        b = self._target.body_id
+        return make_transform(self.data.xmat[b].reshape(3, 3).copy(), self.data.xpos[b].copy())
+
+    @property
+    def target_center_world(self) -> np.ndarray:
+        """(3,) bounding-box centre of the target in the world, metres."""
+        return transform_points(self.T_world_obj, self.target.center[None])[0]
+
+    def sample_camera(self, rng: np.random.Generator, **cap_kwargs) -> np.ndarray:
+        """Sample a camera on a cap around the target centre (see ``sample_view_on_cap``).
+
+        Args:
+            rng: the random generator.
+            **cap_kwargs: ``distance``, ``elevation_deg``, ``azimuth_deg``, ``jitter_m``.
+
+        Returns:
+            T_world_cam: (4, 4) float64 camera pose, OpenCV camera frame.
+
+        Raises:
+            ValueError: if the target centre does not project into the image.
+        """
+        T_world_cam = sample_view_on_cap(rng, self.target_center_world, **cap_kwargs)
+        if not self.sees_target(T_world_cam):
+            raise ValueError(
+                "camera looks at nothing: the target centre does not project into the image "
+                f"(cap arguments {cap_kwargs})"
+            )
+        return T_world_cam
+
+    def sees_target(self, T_world_cam: np.ndarray) -> bool:
+        """Whether the target's centre projects inside the image, in front of the camera."""
+        p_cam = transform_points(invert_transform(T_world_cam), self.target_center_world[None])
+        uv, z = project(p_cam, self._K)
+        u, v = uv[0]
+        return bool(
+            z[0] > 0
+            and -0.5 <= u <= self.config.width - 0.5
+            and -0.5 <= v <= self.config.height - 0.5
+        )
+
+    # ------------------------------------------------------------------ rendering
+
+    def _set_camera(self, T_world_cam: np.ndarray) -> np.ndarray:
+        """Move the model camera; return MuJoCo's own pose of it as ``T_cam_world`` (OpenCV)."""
+        check_rigid("T_world_cam", T_world_cam)
+        if self._renderer is None:
+            raise RuntimeError("render called after close()")
+        pos, quat = opencv_to_mujoco_camera(T_world_cam)
+        self.model.cam_pos[self._cam_id] = pos
+        self.model.cam_quat[self._cam_id] = quat
+        mujoco.mj_camlight(self.model, self.data)
+        T_world_cam_mj = mujoco_to_opencv_camera(
+            self.data.cam_xpos[self._cam_id], self.data.cam_xmat[self._cam_id]
+        )
+        self._renderer.update_scene(self.data, self._cam_id, self._opt_all)
+        return invert_transform(T_world_cam_mj)
+
+    def render_rgb(self, T_world_cam: np.ndarray) -> np.ndarray:
+        """Render only the colour image (the fast path).
+
+        Args:
+            T_world_cam: (4, 4) camera pose, OpenCV camera frame, metres.
+
+        Returns:
+            rgb: (H, W, 3) uint8.
+        """
+        self._set_camera(T_world_cam)
+        return self._renderer.render()
+
+    def render(
+        self, T_world_cam: np.ndarray, with_depth: bool = True, with_masks: bool = True
+    ) -> View:
+        """Render a ``View`` of the current scene.
+
+        Args:
+            T_world_cam: (4, 4) camera pose, OpenCV camera frame, metres.
+            with_depth: also render depth ((H, W) float32 metres along the optical axis).
+            with_masks: also render the full (amodal) and visible target masks.
+
+        Returns:
+            The view: rgb, K, T_cam_world (MuJoCo's own camera pose, converted), depth,
+            mask, mask_visib, T_cam_obj (ground truth) and visib_fract (masks only).
+        """
+        r = self._renderer
+        T_cam_world = self._set_camera(T_world_cam)
+        rgb = r.render()
+        depth = mask = mask_visib = visib_fract = None
+        if with_depth:
+            r.enable_depth_rendering()
+            depth = r.render()
+            r.disable_depth_rendering()
+            depth[depth >= 0.999 * self._far] = 0.0
+        if with_masks:
+            r.enable_segmentation_rendering()
+            seg = r.render()
+            mask_visib = self._target_lut[seg[..., 0]] & (seg[..., 1] == _OBJ_GEOM)
+            r.update_scene(self.data, self._cam_id, self._opt_target)
+            seg = r.render()
+            mask = self._target_lut[seg[..., 0]] & (seg[..., 1] == _OBJ_GEOM)
+            r.disable_segmentation_rendering()
+            n = int(mask.sum())
+            visib_fract = float(mask_visib.sum()) / n if n else 0.0
+        return View(
+            rgb=rgb,
+            K=self.K,
+            T_cam_world=T_cam_world,
+            depth=depth,
+            mask=mask,
+            mask_visib=mask_visib,
+            T_cam_obj=T_cam_world @ self.T_world_obj,
+            visib_fract=visib_fract,
+        )
+
+    def close(self) -> None:
+        """Free the renderer (safe to call twice)."""
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001  (best effort at interpreter shutdown)
+            pass
+
+    def __enter__(self) -> TabletopScene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
