@@ -36,12 +36,13 @@ def _register() -> None:
     from gymnasium.envs.registration import register, registry
 
     specs = {
-        # one decision per episode: pure baseline selection
-        "StereoPose/Tabletop-v0": ("envs.tabletop:TabletopEnv", 1),
+        # one decision per episode: pure baseline selection (the env terminates itself; no
+        # TimeLimit, which would also flag the terminating step as truncated)
+        "StereoPose/Tabletop-v0": ("envs.tabletop:TabletopEnv", None),
         # up to max_steps moves with a stop signal (default max_steps=4)
         "StereoPose/TabletopSequential-v0": ("envs.tabletop:TabletopSequentialEnv", 4),
         # Discrete(K) over a fixed set of candidate displacements
-        "StereoPose/TabletopDiscrete-v0": ("envs.tabletop:TabletopDiscreteEnv", 1),
+        "StereoPose/TabletopDiscrete-v0": ("envs.tabletop:TabletopDiscreteEnv", None),
     }
     for env_id, (entry_point, max_steps) in specs.items():
         if env_id not in registry:

@@ -1,0 +1,703 @@
+"""Active-perception Gymnasium envs: move a camera, run a two-view estimator, score its pose.
+
+Shaped like Gymnasium's MuJoCo envs: one base class (``TabletopEnv``) with ``reset`` / ``step``
+built from a few overridable pieces (``_parse_action``, ``_get_obs``, ``_get_rew`` returning the
+reward and its terms), every reward term in ``info``, and episode limits from
+``register(max_episode_steps=...)`` in ``envs/__init__.py``.
+
+An episode: ``reset`` re-randomises the (compiled once) tabletop scene, samples a reference
+camera on a cap around the target (looking at it with jitter), renders the reference view and
+estimates the object's centre *without ground truth* (the estimator's predicted mask centroid,
+or for the analytic surrogate the rendered visible mask's centroid, unprojected at the prior
+depth). ``step`` moves the query camera to ``reference centre + displacement`` (displacement in
+the reference camera frame), keeps it fixating that estimated centre, renders the query view,
+runs the estimator on (reference, query) and scores the pose by ADD(-S).
+
+Settings (constructor keyword arguments):
+
+==================== ============================== =========================================
+name                 default                        meaning (unit)
+==================== ============================== =========================================
+object               "mug"                          built-in name, "lmo:<id>" (LM-O model in
+                                                    ``../shared/data/lmo/models``), a mesh path
+                                                    (units from ``object_units``) or an
+                                                    ``ObjectModel``
+object_units         "m"                            units of a mesh file ("m", "cm", "mm")
+estimator            "analytic"                     "analytic" (the SURROGATE error model of
+                                                    ``envs.analytic``), a checkpoint path or a
+                                                    ``TwoViewEstimator``; a checkpoint for
+                                                    another object -> ``ValueError``
+scene_config         None                           ``SceneConfig``; None: the estimator's
+                                                    input size (``TwoViewEstimator``) or
+                                                    160 x 120 pixels, other fields default
+obs_size             64                             side of the "ref"/"query" observation
+                                                    crops (pixels, >= 64)
+crop_scale           2.0                            crop side = crop_scale x diameter at the
+                                                    estimated centre's depth (-)
+max_baseline         0.3                            displacement per unit action (m)
+move_cost            0.1                            reward cost per metre of camera travel
+success_threshold    0.1                            success: ADD(-S) < this x diameter (-)
+success_bonus        1.0                            reward for a success (-)
+dense_cap            1.0                            dense term = -min(ADD(-S) / d, dense_cap)
+distance             (0.45, 0.75)                   reference camera distance to target (m)
+elevation_deg        (25, 65)                       reference camera elevation (degrees)
+azimuth_deg          (-180, 180)                    reference camera azimuth (degrees)
+jitter_m             0.02                           look-at jitter of the reference camera,
+                                                    uniform per axis (m)
+min_visib_ref        0.1                            reference cameras are resampled (up to 10
+                                                    tries) until this visible fraction (-)
+min_camera_height    0.05                           the query camera centre stays above the
+                                                    table plane z = 0 by this (m)
+min_camera_distance  0.15                           and at least this far from the fixation
+                                                    point (m)
+prior_depth          None                           depth of the initial centre (m); None: the
+                                                    estimator's config, else mean distance
+analytic_config      None                           ``AnalyticConfig`` of the surrogate
+scene_reuse          1                              episodes per scene randomisation (a reset
+                                                    with a seed always re-randomises)
+render_mode          "rgb_array"                    only "rgb_array"
+==================== ============================== =========================================
+
+Action (``TabletopEnv``): ``Box(-1, 1, (3,), float32)``: the query camera displacement in
+the reference camera frame (x right, y down, z forward), times ``max_baseline`` metres.
+Out-of-range values are CLIPPED to [-1, 1]; NaN/inf or a wrong shape raise ``ValueError``.
+The camera centre is then moved up to ``min_camera_height`` above the table and out to
+``min_camera_distance`` from the fixation point where needed (``info["displacement_ref"]`` is
+the displacement actually used).
+
+Observation (``Dict``; nothing in it comes from the ground truth pose):
+
+========== ================= ==================================================== =========
+key        shape / dtype     content                                              unit
+========== ================= ==================================================== =========
+ref        (S, S, 3) uint8   reference image crop around the estimated centre     -
+query      (S, S, 3) uint8   current query crop (= ref before the first move)     -
+state[0:3] float32           current displacement, reference camera frame         m
+state[3]   float32           number of moves made in this episode                 -
+state[4]   float32           estimator confidence (0 before the first move)       [0, 1]
+state[5:5+N] float32         per-keypoint spread of the estimate (0 before),      m
+                             capped at 1 m
+state[5+N:8+N] float32       estimated object centre, reference camera frame      m
+                             (the initial centre before the first move)
+========== ================= ==================================================== =========
+
+Reward (``TabletopEnv``, ``TabletopDiscreteEnv``), with ``e = ADD(-S)`` of the estimate, ``d``
+the diameter and ``travel_m`` the distance the camera moved:
+``reward = success_bonus * [e < success_threshold * d] - min(e / d, dense_cap)
+- move_cost * travel_m``; the three terms are ``info["reward_success"]``,
+``info["reward_dense"]``, ``info["reward_move"]`` and sum to the reward.
+``TabletopSequentialEnv`` rewards the improvement of the first two terms over the previous
+estimate (before the first estimate: no success and the dense floor ``-dense_cap``).
+
+``info`` after a step: ``add``, ``add_s``, ``add_or_add_s`` (the one scored), ``is_success``,
+``baseline_m``, ``travel_m``, ``T_ref_obj_est``, ``T_ref_obj_gt``, ``T_query_ref``, ``K``,
+``T_world_cam_ref``, ``T_world_cam_query`` (OpenCV frame, MuJoCo's own camera pose converted),
+``displacement_ref``, ``visib_fract_ref``, ``visib_fract_query``, ``estimator_kind``
+("analytic-surrogate" or "two-view"), ``confidence``, ``found``, ``step_index``, the reward
+terms and ``score`` (success + dense term of the current estimate).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from scipy.spatial import cKDTree
+
+from envs.analytic import (
+    ESTIMATOR_KIND as ANALYTIC_KIND,
+)
+from envs.analytic import (
+    AnalyticConfig,
+    AnalyticStereoEstimator,
+    AnalyticTruth,
+    center_from_mask,
+)
+from envs.camera import look_at, sample_view_on_cap
+from envs.rendering import crop_square, draw_model_points, put_label, tile_horizontal
+from envs.scene import SceneConfig, TabletopScene
+from estimator import metrics
+from estimator.geometry import (
+    invert_transform,
+    make_transform,
+    project,
+    scale_intrinsics,
+    transform_points,
+)
+from estimator.objects import ObjectModel
+from estimator.types import Estimate, View
+
+TWO_VIEW_KIND = "two-view"
+MIN_BASELINE_M = 1e-3
+"""Below this baseline no estimate is made (placeholder pose, ``found=False``)."""
+SPREAD_CAP_M = 1.0
+"""Keypoint spreads in the observation are capped at this (the estimator may report inf)."""
+
+
+class _Result(NamedTuple):
+    """One query view and what was estimated from it (internal)."""
+
+    query: View
+    estimate: Estimate
+    displacement_ref: np.ndarray  # (3,) metres, reference camera frame
+    T_query_ref: np.ndarray  # (4, 4)
+    baseline_m: float
+    travel_m: float
+    add: float
+    add_s: float
+    err: float
+    is_success: bool
+
+
+def resolve_object(obj: str | Path | ObjectModel, units: str = "m") -> ObjectModel:
+    """An ``ObjectModel`` from a built-in name, ``"lmo:<id>"``, a mesh path or a model.
+
+    Args:
+        obj: the object specification.
+        units: units of a mesh file ("m", "cm" or "mm").
+
+    Returns:
+        The object model.
+    """
+    from envs.objects import builtin_object, builtin_object_names
+
+    if isinstance(obj, ObjectModel):
+        return obj
+    if isinstance(obj, str) and obj in builtin_object_names():
+        return builtin_object(obj)
+    if isinstance(obj, str) and obj.startswith("lmo:"):
+        from estimator.objects import default_lmo_dir
+
+        root = default_lmo_dir()
+        if root is None:
+            raise ValueError(f"object: {obj!r} needs the LM-O data (../shared/data/lmo), not found")
+        return ObjectModel.from_bop(Path(root) / "models", int(obj.split(":", 1)[1]))
+    if isinstance(obj, (str, Path)) and Path(obj).is_file():
+        return ObjectModel.from_file(obj, units=units)
+    raise ValueError(
+        f"object: expected a built-in name {builtin_object_names()}, 'lmo:<id>', a mesh file "
+        f"or an ObjectModel, got {obj!r}"
+    )
+
+
+def _check_same_object(est_obj: Any, obj: ObjectModel) -> None:
+    kp = np.asarray(est_obj.keypoints, np.float64)
+    ok = (
+        kp.shape == obj.keypoints.shape
+        and np.allclose(kp, obj.keypoints, atol=1e-6)
+        and abs(float(est_obj.diameter) - obj.diameter) < 1e-6
+    )
+    if not ok:
+        raise ValueError(
+            f"estimator: made for object {getattr(est_obj, 'name', '?')!r} (diameter "
+            f"{float(est_obj.diameter):.4f} m), but the env's object is {obj.name!r} "
+            f"(diameter {obj.diameter:.4f} m)"
+        )
+
+
+class TabletopEnv(gym.Env):
+    """One decision per episode: choose the query camera's displacement (baseline selection).
+
+    See the module docstring for the settings, observation, reward and info tables.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(
+        self,
+        object: str | Path | ObjectModel = "mug",  # noqa: A002 (the documented setting name)
+        estimator: Any = "analytic",
+        scene_config: SceneConfig | None = None,
+        obs_size: int = 64,
+        crop_scale: float = 2.0,
+        max_baseline: float = 0.3,
+        move_cost: float = 0.1,
+        success_threshold: float = 0.1,
+        success_bonus: float = 1.0,
+        dense_cap: float = 1.0,
+        distance: tuple[float, float] = (0.45, 0.75),
+        elevation_deg: tuple[float, float] = (25.0, 65.0),
+        azimuth_deg: tuple[float, float] = (-180.0, 180.0),
+        jitter_m: float = 0.02,
+        min_visib_ref: float = 0.1,
+        min_camera_height: float = 0.05,
+        min_camera_distance: float = 0.15,
+        prior_depth: float | None = None,
+        analytic_config: AnalyticConfig | None = None,
+        scene_reuse: int = 1,
+        object_units: str = "m",
+        render_mode: str | None = "rgb_array",
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode: expected one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        if (
+            isinstance(obs_size, bool)
+            or not isinstance(obs_size, (int, np.integer))
+            or obs_size < 64
+        ):
+            raise ValueError(f"obs_size: expected an int >= 64 pixels, got {obs_size!r}")
+        for name, value in (
+            ("crop_scale", crop_scale),
+            ("max_baseline", max_baseline),
+            ("success_threshold", success_threshold),
+            ("dense_cap", dense_cap),
+        ):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+        for name, value in (
+            ("move_cost", move_cost),
+            ("success_bonus", success_bonus),
+            ("jitter_m", jitter_m),
+            ("min_camera_distance", min_camera_distance),
+        ):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a non-negative finite number, got {value!r}")
+        if not 0.0 <= min_visib_ref <= 1.0:
+            raise ValueError(f"min_visib_ref: expected a fraction in [0, 1], got {min_visib_ref!r}")
+        if (
+            isinstance(scene_reuse, bool)
+            or not isinstance(scene_reuse, (int, np.integer))
+            or scene_reuse < 1
+        ):
+            raise ValueError(f"scene_reuse: expected an int >= 1, got {scene_reuse!r}")
+        self.render_mode = render_mode
+        self.object_model = resolve_object(object, object_units)
+        self.obs_size = int(obs_size)
+        self.crop_scale = float(crop_scale)
+        self.max_baseline = float(max_baseline)
+        self.move_cost = float(move_cost)
+        self.success_threshold = float(success_threshold)
+        self.success_bonus = float(success_bonus)
+        self.dense_cap = float(dense_cap)
+        self.cap_kwargs = dict(
+            distance=tuple(distance),
+            elevation_deg=tuple(elevation_deg),
+            azimuth_deg=tuple(azimuth_deg),
+            jitter_m=float(jitter_m),
+        )
+        self.min_visib_ref = float(min_visib_ref)
+        self.min_camera_height = float(min_camera_height)
+        self.min_camera_distance = float(min_camera_distance)
+        self.scene_reuse = int(scene_reuse)
+
+        # Estimator first: its input size sets the default render size.
+        two_view = None
+        if isinstance(estimator, str) and estimator == "analytic":
+            self.estimator_kind = ANALYTIC_KIND
+        else:
+            from estimator.model import TwoViewEstimator
+
+            if isinstance(estimator, (str, Path)):
+                two_view = TwoViewEstimator.load(estimator)
+            elif isinstance(estimator, TwoViewEstimator):
+                two_view = estimator
+            else:
+                raise ValueError(
+                    "estimator: expected 'analytic', a checkpoint path or a TwoViewEstimator, "
+                    f"got {type(estimator).__name__}"
+                )
+            _check_same_object(two_view.object_model, self.object_model)
+            self.estimator_kind = TWO_VIEW_KIND
+        if scene_config is None:
+            if two_view is not None:
+                scene_config = SceneConfig(
+                    width=two_view.config.image_width, height=two_view.config.image_height
+                )
+            else:
+                scene_config = SceneConfig(width=160, height=120)
+        if prior_depth is None:
+            prior_depth = (
+                two_view.config.prior_depth if two_view is not None else float(np.mean(distance))
+            )
+        self.prior_depth = float(prior_depth)
+        self.scene = TabletopScene(self.object_model, scene_config)
+        self.K = self.scene.K
+        if two_view is not None:
+            self.estimator = two_view
+        else:
+            self.estimator = AnalyticStereoEstimator(
+                self.object_model, self.K, analytic_config or AnalyticConfig(), self.prior_depth
+            )
+
+        n_kp = int(self.object_model.keypoints.shape[0])
+        img = spaces.Box(0, 255, (self.obs_size, self.obs_size, 3), np.uint8)
+        self.observation_space = spaces.Dict(
+            {
+                "ref": img,
+                "query": img,
+                "state": spaces.Box(-np.inf, np.inf, (8 + n_kp,), np.float32),
+            }
+        )
+        self.action_space = self._make_action_space()
+        self._points_draw = np.asarray(self.object_model.points)[::3]
+        self._points_tree = cKDTree(np.asarray(self.object_model.points, np.float64))
+        self._ref: View | None = None
+        self._result: _Result | None = None
+        self._done = True
+        self._episodes_on_scene = 0
+
+    # ------------------------------------------------------------------ overridable pieces
+
+    def _make_action_space(self) -> spaces.Space:
+        return spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        """Validate ``action``; return the displacement (3,), metres, reference frame, and stop."""
+        a = self._box_action(action, 3)
+        return a * self.max_baseline, False
+
+    def _box_action(self, action: Any, dim: int) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"action: expected a ({dim},) float array, got {action!r}") from e
+        if a.shape != (dim,):
+            raise ValueError(f"action: expected shape ({dim},), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action: expected finite values, got {a}")
+        return np.clip(a, -1.0, 1.0)  # out-of-range values are clipped (documented)
+
+    def _score(self, res: _Result | None) -> tuple[float, float]:
+        """(success term, dense term) of an estimate; the floor before the first estimate."""
+        if res is None:
+            return 0.0, -self.dense_cap
+        d = self.object_model.diameter
+        return self.success_bonus * float(res.is_success), -min(res.err / d, self.dense_cap)
+
+    def _get_rew(self, res: _Result, prev: _Result | None) -> tuple[float, dict[str, float]]:
+        """The reward and its terms (they sum to the reward)."""
+        success, dense = self._score(res)
+        terms = {
+            "reward_success": success,
+            "reward_dense": dense,
+            "reward_move": -self.move_cost * res.travel_m,
+        }
+        return float(sum(terms.values())), terms
+
+    def _is_terminal(self, n_moves: int) -> tuple[bool, bool]:
+        """(terminated, truncated) after ``n_moves`` moves."""
+        return True, False
+
+    # ------------------------------------------------------------------ Gymnasium API
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode: new scene (see ``scene_reuse``), reference view and centre."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        if seed is not None or self._episodes_on_scene % self.scene_reuse == 0:
+            self.scene.reset(int(rng.integers(2**31 - 1)))
+            self._episodes_on_scene = 0
+        self._episodes_on_scene += 1
+        for _ in range(10):
+            T_world_ref = sample_view_on_cap(rng, self.scene.target_center_world, **self.cap_kwargs)
+            ref = self.scene.render(T_world_ref, with_depth=False, with_masks=True)
+            if ref.visib_fract >= self.min_visib_ref:
+                break
+        self._ref = ref
+        self._T_world_ref = ref.T_world_cam
+        self._ref_features = None
+        self._center_ref = self._initial_center(ref)  # (3,) reference frame, metres
+        self._center_world = transform_points(self._T_world_ref, self._center_ref[None])[0]
+        self._ref_crop = self._crop(ref.rgb, np.eye(4))
+        self._query_crop = self._ref_crop
+        self._result = None
+        self._n_moves = 0
+        self._position_world = self._T_world_ref[:3, 3].copy()
+        self._done = False
+        info = {
+            "K": self.K.copy(),
+            "T_world_cam_ref": ref.T_world_cam,
+            "visib_fract_ref": float(ref.visib_fract),
+            "estimator_kind": self.estimator_kind,
+            "center_init_ref": self._center_ref.copy(),
+        }
+        return self._get_obs(), info
+
+    def step(self, action: Any):
+        """Move the query camera, estimate, score (see the module docstring)."""
+        if self._ref is None:
+            raise RuntimeError("step() called before reset(): call env.reset() first")
+        if self._done:
+            raise RuntimeError("step() called after the episode ended: call env.reset() first")
+        displacement, stop = self._parse_action(action)
+        if stop and self._result is not None:
+            terms = {"reward_success": 0.0, "reward_dense": 0.0, "reward_move": 0.0}
+            self._done = True
+            info = self._get_info(self._result, terms, travel_m=0.0)
+            return self._get_obs(), 0.0, True, False, info
+        prev = self._result
+        res = self._move(displacement)
+        reward, terms = self._get_rew(res, prev)
+        self._result = res
+        self._n_moves += 1
+        terminated, truncated = self._is_terminal(self._n_moves)
+        self._done = terminated or truncated
+        return self._get_obs(), reward, terminated, truncated, self._get_info(res, terms)
+
+    def render(self) -> np.ndarray | None:
+        """Reference | query | estimated model points on the reference view, (H, 3W + 4, 3)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None")
+            return None
+        if self._ref is None:
+            raise RuntimeError("render() called before reset()")
+        ref = self._ref.rgb
+        if self._result is None:
+            return tile_horizontal([ref, ref, ref.copy()])
+        res = self._result
+        overlay = draw_model_points(ref, res.estimate.T_ref_obj, self._points_draw, self.K)
+        label = f"ADD {100 * res.err:.1f} cm {'ok' if res.is_success else 'x'}"
+        return tile_horizontal([ref, res.query.rgb, put_label(overlay, label)])
+
+    def close(self) -> None:
+        """Free the scene's renderer."""
+        if getattr(self, "scene", None) is not None:
+            self.scene.close()
+
+    # ------------------------------------------------------------------ internals
+
+    def _initial_center(self, ref: View) -> np.ndarray:
+        """Initial centre in the reference frame from the image only (no ground-truth pose)."""
+        if self.estimator_kind == ANALYTIC_KIND:
+            c = center_from_mask(ref.mask_visib, self.K, self.prior_depth)
+        else:
+            import torch
+
+            est = self.estimator
+            self._ref_features = est.encode_view(ref.rgb)
+            W, H = est.image_size
+            K_net = scale_intrinsics(self.K, W / ref.width, H / ref.height)
+            K_t = torch.as_tensor(K_net, dtype=torch.float32)[None]
+            with torch.no_grad():
+                c = est.initial_center(self._ref_features.seg_logits, K_t)[0].double().numpy()
+        if c is None:  # nothing segmented: on the optical axis at the prior depth
+            c = np.array([0.0, 0.0, self.prior_depth])
+        return np.asarray(c, np.float64)
+
+    def _crop(self, rgb: np.ndarray, T_cam_ref: np.ndarray) -> np.ndarray:
+        """Observation crop around the estimated initial centre seen from camera ``cam``."""
+        p = transform_points(T_cam_ref, self._center_ref[None])  # (1, 3)
+        uv, z = project(p, self.K)
+        side = self.crop_scale * self.object_model.diameter * self.K[0, 0] / max(float(z[0]), 0.05)
+        return crop_square(rgb, uv[0], side, self.obs_size)
+
+    def _camera_position(self, displacement_ref: np.ndarray) -> np.ndarray:
+        """World camera centre for a displacement, kept above the table and off the target."""
+        eye = transform_points(self._T_world_ref, displacement_ref[None])[0]
+        eye[2] = max(eye[2], self.min_camera_height)
+        offset = eye - self._center_world
+        dist = float(np.linalg.norm(offset))
+        if dist < self.min_camera_distance:
+            direction = offset / dist if dist > 1e-9 else -self._T_world_ref[:3, 2]
+            eye = self._center_world + self.min_camera_distance * direction
+            eye[2] = max(eye[2], self.min_camera_height)
+        return eye
+
+    def _move(self, displacement_ref: np.ndarray) -> _Result:
+        eye = self._camera_position(displacement_ref)
+        T_world_query = look_at(eye, self._center_world)
+        query = self.scene.render(T_world_query, with_depth=False, with_masks=True)
+        ref = self._ref
+        T_query_ref = query.T_cam_world @ self._T_world_ref
+        disp_used = transform_points(invert_transform(self._T_world_ref), eye[None])[0]
+        baseline = float(np.linalg.norm(disp_used))
+        travel = float(np.linalg.norm(eye - self._position_world))
+        self._position_world = eye
+        if baseline <= MIN_BASELINE_M:
+            est = self._placeholder()
+        elif self.estimator_kind == ANALYTIC_KIND:
+            truth = AnalyticTruth(
+                ref.T_cam_obj, float(ref.visib_fract), float(query.visib_fract), self.np_random
+            )
+            est = self.estimator.predict(
+                ref.rgb, query.rgb, self.K, T_query_ref, center=self._center_ref, truth=truth
+            )
+        else:
+            est = self.estimator.predict(
+                ref.rgb,
+                query.rgb,
+                self.K,
+                T_query_ref,
+                center=self._center_ref,
+                ref_features=self._ref_features,
+            )
+        T_gt = ref.T_cam_obj
+        pts = self.object_model.points
+        add = metrics.add(est.T_ref_obj, T_gt, pts)
+        add_s = self._add_s(est.T_ref_obj, T_gt)
+        err = add_s if self.object_model.is_symmetric else add
+        ok = bool(metrics.add_success(err, self.object_model.diameter, self.success_threshold))
+        self._query_crop = self._crop(query.rgb, T_query_ref)
+        return _Result(query, est, disp_used, T_query_ref, baseline, travel, add, add_s, err, ok)
+
+    def _add_s(self, T_est: np.ndarray, T_gt: np.ndarray) -> float:
+        """``metrics.add_s`` with the model points' KD-tree built once.
+
+        Distances are invariant under rigid motions, so the estimated points are mapped into
+        the ground-truth object frame and queried against the object-frame tree.
+        """
+        pts = transform_points(invert_transform(T_gt) @ T_est, self.object_model.points)
+        dist, _ = self._points_tree.query(pts, k=1)  # (M,)
+        return float(np.mean(dist))
+
+    def _placeholder(self) -> Estimate:
+        n = self.object_model.keypoints.shape[0]
+        t = self._center_ref - self.object_model.center
+        T = make_transform(np.eye(3), t)
+        kp = np.asarray(self.object_model.keypoints) + t
+        return Estimate(T, kp, np.full(n, math.inf), 0.0, False)
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        n_kp = self.object_model.keypoints.shape[0]
+        state = np.zeros(8 + n_kp, np.float32)
+        state[3] = self._n_moves
+        if self._result is None:
+            state[5 + n_kp :] = self._center_ref
+        else:
+            est = self._result.estimate
+            state[0:3] = self._result.displacement_ref
+            state[4] = est.confidence
+            state[5 : 5 + n_kp] = np.minimum(
+                np.nan_to_num(est.keypoint_spread, posinf=SPREAD_CAP_M), SPREAD_CAP_M
+            )
+            center = transform_points(est.T_ref_obj, self.object_model.center[None])[0]
+            state[5 + n_kp :] = center
+        return {"ref": self._ref_crop.copy(), "query": self._query_crop.copy(), "state": state}
+
+    def _get_info(
+        self, res: _Result, terms: dict[str, float], travel_m: float | None = None
+    ) -> dict:
+        success, dense = self._score(res)
+        return {
+            "add": res.add,
+            "add_s": res.add_s,
+            "add_or_add_s": res.err,
+            "is_success": res.is_success,
+            "baseline_m": res.baseline_m,
+            "travel_m": res.travel_m if travel_m is None else travel_m,
+            "T_ref_obj_est": res.estimate.T_ref_obj.copy(),
+            "T_ref_obj_gt": self._ref.T_cam_obj.copy(),
+            "T_query_ref": res.T_query_ref.copy(),
+            "K": self.K.copy(),
+            "T_world_cam_ref": self._T_world_ref.copy(),
+            "T_world_cam_query": res.query.T_world_cam,
+            "displacement_ref": res.displacement_ref.copy(),
+            "visib_fract_ref": float(self._ref.visib_fract),
+            "visib_fract_query": float(res.query.visib_fract),
+            "estimator_kind": self.estimator_kind,
+            "confidence": float(res.estimate.confidence),
+            "found": bool(res.estimate.found),
+            "step_index": self._n_moves,
+            "score": success + dense,
+            **terms,
+        }
+
+
+class TabletopSequentialEnv(TabletopEnv):
+    """Up to ``max_steps`` moves with a stop signal; the estimator runs at every move.
+
+    Action: ``Box(-1, 1, (4,), float32)``: components 0-2 are the ABSOLUTE displacement of the
+    query camera from the reference camera centre (reference frame, times ``max_baseline``,
+    clipped), as in ``TabletopEnv``; component 3 > 0 means stop: the episode terminates with
+    reward 0 and the current estimate stands (a stop before the first move is ignored and the
+    displacement is applied). The estimator always runs on (reference, current view).
+
+    Reward: the improvement of ``success + dense`` over the previous estimate (the floor
+    ``0 - dense_cap`` before the first one) minus ``move_cost * travel_m`` (travel from the
+    previous camera centre); so the episode return is the last estimate's score plus
+    ``dense_cap`` minus the total move cost. ``info["reward_success"]`` and
+    ``info["reward_dense"]`` are the two improvements.
+
+    Args:
+        max_steps: moves after which the episode is truncated (also set by the registered
+            ``max_episode_steps``; give both when changing it).
+        **kwargs: the ``TabletopEnv`` settings.
+    """
+
+    def __init__(self, max_steps: int = 4, **kwargs: Any) -> None:
+        if (
+            isinstance(max_steps, bool)
+            or not isinstance(max_steps, (int, np.integer))
+            or max_steps < 1
+        ):
+            raise ValueError(f"max_steps: expected an int >= 1, got {max_steps!r}")
+        self.max_steps = int(max_steps)
+        super().__init__(**kwargs)
+
+    def _make_action_space(self) -> spaces.Space:
+        return spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        a = self._box_action(action, 4)
+        return a[:3] * self.max_baseline, bool(a[3] > 0)
+
+    def _get_rew(self, res: _Result, prev: _Result | None) -> tuple[float, dict[str, float]]:
+        success, dense = self._score(res)
+        success_prev, dense_prev = self._score(prev)
+        terms = {
+            "reward_success": success - success_prev,
+            "reward_dense": dense - dense_prev,
+            "reward_move": -self.move_cost * res.travel_m,
+        }
+        return float(sum(terms.values())), terms
+
+    def _is_terminal(self, n_moves: int) -> tuple[bool, bool]:
+        return False, n_moves >= self.max_steps
+
+
+class TabletopDiscreteEnv(TabletopEnv):
+    """``TabletopEnv`` with ``Discrete(K)`` actions over fixed candidate displacements.
+
+    The candidates are 8 directions in the reference image plane (angles 0, 45, ..., 315
+    degrees from the camera's +x axis towards +y, i.e. right, down-right, down, ...) times the
+    magnitudes ``magnitudes x max_baseline`` (default fractions (1/6, 1/3, 2/3, 1): 0.05, 0.1,
+    0.2 and 0.3 m), direction-major: action ``i`` is direction ``i // len(magnitudes)`` at
+    magnitude ``i % len(magnitudes)``. ``candidate_displacements`` is the (K, 3) table in
+    metres (reference camera frame). An action outside ``[0, K)`` raises ``ValueError``.
+
+    Args:
+        magnitudes: fractions of ``max_baseline`` in (0, 1].
+        num_directions: directions in the image plane.
+        **kwargs: the ``TabletopEnv`` settings.
+    """
+
+    def __init__(
+        self,
+        magnitudes: tuple[float, ...] = (1 / 6, 1 / 3, 2 / 3, 1.0),
+        num_directions: int = 8,
+        **kwargs: Any,
+    ) -> None:
+        mags = np.asarray(magnitudes, np.float64)
+        if mags.ndim != 1 or mags.size == 0 or np.any(~(mags > 0)) or np.any(mags > 1):
+            raise ValueError(f"magnitudes: expected fractions in (0, 1], got {magnitudes!r}")
+        if num_directions < 1:
+            raise ValueError(f"num_directions: expected >= 1, got {num_directions!r}")
+        self._magnitudes = mags
+        self._num_directions = int(num_directions)
+        super().__init__(**kwargs)
+        angles = 2.0 * np.pi * np.arange(self._num_directions) / self._num_directions
+        dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)  # (D, 3)
+        self.candidate_displacements = (
+            dirs[:, None, :] * (mags * self.max_baseline)[None, :, None]
+        ).reshape(-1, 3)  # (K, 3) metres, reference camera frame
+
+    def _make_action_space(self) -> spaces.Space:
+        return spaces.Discrete(self._num_directions * len(self._magnitudes))
+
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        a = np.asarray(action)
+        if a.shape != () or not np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_:
+            raise ValueError(
+                f"action: expected an integer in [0, {self.action_space.n}), got {action!r}"
+            )
+        i = int(a)
+        if not 0 <= i < self.action_space.n:
+            raise ValueError(f"action: expected an integer in [0, {self.action_space.n}), got {i}")
+        return self.candidate_displacements[i].copy(), False
