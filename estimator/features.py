@@ -1,0 +1,220 @@
+"""PVNet-style multi-scale feature network (a ResNet-18-like encoder-decoder, written here).
+
+The encoder is a ResNet with BasicBlocks (no downloaded weights) whose last stages are dilated so
+its output stride is 8 (as in PVNet) or 16. The decoder fuses the encoder's skip connections at
+1/8, 1/4 and 1/2 resolution and upsamples back to the input size. Three upsampling layers
+follow the deepest features; counting from the end, the *last* one gives the full-resolution
+features (W x H) and the *third from the last* the quarter-resolution ones (W/4 x H/4), which
+are what the paper samples into its 3D geometric volume. Two 1x1 heads on the full-resolution
+features give the segmentation logits and PVNet's 2D keypoint vector field.
+
+Convention: images enter as float tensors normalised with :func:`normalize_rgb` (ImageNet mean
+and standard deviation), (B, 3, H, W), any H and W (odd sizes are handled by upsampling to the
+skip connection's exact size). Internally the network runs in the channels-last memory layout
+(faster on the CPU); the outputs have the documented (B, C, H, W) shapes in that layout.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class ViewFeatures(NamedTuple):
+    """What the feature network gives for a batch of images of one view.
+
+    Attributes:
+        full: (B, C_f, H, W) output of the last upsampling layer (full resolution).
+        quarter: (B, C_q, ceil(H/4), ceil(W/4)) output of the third-from-last upsampling layer.
+        seg_logits: (B, 1, H, W) logit that a pixel shows the target object (sigmoid -> prob).
+        vertex_field: (B, 2N, H, W) PVNet vector field: channels (2i, 2i+1) are the (x, y)
+            direction from the pixel toward keypoint i, trained toward unit vectors (the raw
+            output is not normalised; normalise before voting).
+    """
+
+    full: torch.Tensor
+    quarter: torch.Tensor
+    seg_logits: torch.Tensor
+    vertex_field: torch.Tensor
+
+
+def normalize_rgb(rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
+    """Convert uint8 RGB images to the network's normalised float input.
+
+    Args:
+        rgb: (H, W, 3) or (B, H, W, 3) uint8 images (numpy or torch).
+
+    Returns:
+        (B, 3, H, W) float32 tensor, ImageNet-normalised (B = 1 for a single image).
+    """
+    x = torch.as_tensor(rgb)
+    if x.ndim == 3:
+        x = x[None]
+    if x.ndim != 4 or x.shape[-1] != 3:
+        raise ValueError(f"rgb: expected (H, W, 3) or (B, H, W, 3), got {tuple(x.shape)}")
+    x = x.permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
+    mean = torch.tensor(IMAGENET_MEAN, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def _conv_bn_relu(c_in: int, c_out: int, kernel: int = 3, leaky: bool = True) -> nn.Sequential:
+    act = nn.LeakyReLU(0.1, inplace=True) if leaky else nn.ReLU(inplace=True)
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, kernel, padding=kernel // 2, bias=False), nn.BatchNorm2d(c_out), act
+    )
+
+
+class BasicBlock(nn.Module):
+    """ResNet BasicBlock: two 3x3 convolutions with a residual connection."""
+
+    def __init__(self, c_in: int, c_out: int, stride: int = 1, dilation: int = 1):
+        super().__init__()
+        self.conv1 = nn.Conv2d(
+            c_in, c_out, 3, stride, padding=dilation, dilation=dilation, bias=False
+        )
+        self.bn1 = nn.BatchNorm2d(c_out)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, padding=dilation, dilation=dilation, bias=False)
+        self.bn2 = nn.BatchNorm2d(c_out)
+        self.down = None
+        if stride != 1 or c_in != c_out:
+            self.down = nn.Sequential(
+                nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out)
+            )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C_in, H, W) -> (B, C_out, H / stride, W / stride)."""
+        identity = x if self.down is None else self.down(x)
+        y = F.relu(self.bn1(self.conv1(x)), inplace=True)
+        y = self.bn2(self.conv2(y))
+        return F.relu(y + identity, inplace=True)
+
+
+def _stage(c_in: int, c_out: int, blocks: int, stride: int, dilation: int) -> nn.Sequential:
+    layers = [BasicBlock(c_in, c_out, stride, dilation)]
+    layers += [BasicBlock(c_out, c_out, 1, dilation) for _ in range(blocks - 1)]
+    return nn.Sequential(*layers)
+
+
+def _upsample_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    return F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)
+
+
+class FeatureNet(nn.Module):
+    """PVNet-style ResNet-18-like encoder-decoder.
+
+    Args:
+        num_keypoints: N, the vector field has 2N channels.
+        width: channels of the first ResNet stage; the stages have (1, 2, 4, 8) x width
+            (64 is ResNet-18's width).
+        blocks: BasicBlocks per stage ((2, 2, 2, 2) is ResNet-18).
+        output_stride: 8 (PVNet: stages 3 and 4 dilated) or 16 (stage 4 dilated).
+        quarter_channels: C_q, channels of the quarter-resolution features.
+        full_channels: C_f, channels of the half- and full-resolution decoder layers.
+    """
+
+    def __init__(
+        self,
+        num_keypoints: int = 9,
+        width: int = 64,
+        blocks: tuple[int, int, int, int] = (2, 2, 2, 2),
+        output_stride: int = 8,
+        quarter_channels: int = 64,
+        full_channels: int = 32,
+    ):
+        super().__init__()
+        if output_stride not in (8, 16):
+            raise ValueError(f"output_stride: expected 8 or 16, got {output_stride}")
+        if len(blocks) != 4 or min(blocks) < 1:
+            raise ValueError(f"blocks: expected four positive counts, got {blocks}")
+        self.num_keypoints = num_keypoints
+        self.output_stride = output_stride
+        w = width
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, w, 7, 2, padding=3, bias=False), nn.BatchNorm2d(w), nn.ReLU(inplace=True)
+        )  # 1/2
+        self.pool = nn.MaxPool2d(3, 2, padding=1)  # 1/4
+        self.layer1 = _stage(w, w, blocks[0], 1, 1)  # 1/4
+        self.layer2 = _stage(w, 2 * w, blocks[1], 2, 1)  # 1/8
+        if output_stride == 8:
+            self.layer3 = _stage(2 * w, 4 * w, blocks[2], 1, 2)  # 1/8, dilated
+            self.layer4 = _stage(4 * w, 8 * w, blocks[3], 1, 4)  # 1/8, dilated
+        else:
+            self.layer3 = _stage(2 * w, 4 * w, blocks[2], 2, 1)  # 1/16
+            self.layer4 = _stage(4 * w, 8 * w, blocks[3], 1, 2)  # 1/16, dilated
+        deep = 4 * w
+        self.fc = _conv_bn_relu(8 * w, deep)
+        # Decoder: fuse with the skip at 1/8, then three upsampling layers to 1/4, 1/2, 1.
+        self.conv8s = _conv_bn_relu(deep + 2 * w, 2 * w)
+        self.conv4s = _conv_bn_relu(2 * w + w, quarter_channels)  # third from the last
+        self.conv2s = _conv_bn_relu(quarter_channels + w, full_channels)  # second from the last
+        self.convraw = nn.Sequential(  # the last upsampling layer
+            _conv_bn_relu(full_channels + 3, full_channels),
+            _conv_bn_relu(full_channels, full_channels),
+        )
+        self.seg_head = nn.Conv2d(full_channels, 1, 1)
+        self.vertex_head = nn.Conv2d(full_channels, 2 * num_keypoints, 1)
+        self.full_channels = full_channels
+        self.quarter_channels = quarter_channels
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+        # NHWC: oneDNN's native layout on the CPU; NCHW costs a reorder per convolution, which
+        # dominates at these narrow widths (measured 1.5-3x slower training steps).
+        self.to(memory_format=torch.channels_last)
+
+    def forward(self, image: torch.Tensor) -> ViewFeatures:
+        """Features of a batch of images.
+
+        Args:
+            image: (B, 3, H, W) float, normalised with :func:`normalize_rgb`.
+
+        Returns:
+            ViewFeatures with full (B, C_f, H, W), quarter (B, C_q, ~H/4, ~W/4),
+            seg_logits (B, 1, H, W) and vertex_field (B, 2N, H, W).
+        """
+        if image.ndim != 4 or image.shape[1] != 3:
+            raise ValueError(f"image: expected (B, 3, H, W), got {tuple(image.shape)}")
+        image = image.contiguous(memory_format=torch.channels_last)  # layout only
+        x2s = self.stem(image)  # (B, w, H/2, W/2)
+        x4s = self.layer1(self.pool(x2s))  # (B, w, H/4, W/4)
+        x8s = self.layer2(x4s)  # (B, 2w, H/8, W/8)
+        deep = self.fc(self.layer4(self.layer3(x8s)))  # (B, 4w, H/8 or H/16, ...)
+        y = self.conv8s(torch.cat([_upsample_to(deep, x8s), x8s], 1))  # (B, 2w, H/8, W/8)
+        quarter = self.conv4s(torch.cat([_upsample_to(y, x4s), x4s], 1))  # (B, C_q, H/4, W/4)
+        half = self.conv2s(torch.cat([_upsample_to(quarter, x2s), x2s], 1))  # (B, C_f, H/2, W/2)
+        full = self.convraw(torch.cat([_upsample_to(half, image), image], 1))  # (B, C_f, H, W)
+        return ViewFeatures(full, quarter, self.seg_head(full), self.vertex_head(full))
+
+
+def vertex_field_target(
+    keypoints_uv: torch.Tensor, height: int, width: int, eps: float = 1e-6
+) -> torch.Tensor:
+    """PVNet's target: the unit vector from every pixel toward each keypoint's projection.
+
+    Args:
+        keypoints_uv: (B, N, 2) keypoint projections, pixels (origin at the top-left pixel centre).
+        height: H of the image, pixels.
+        width: W of the image, pixels.
+        eps: guards the normalisation at the keypoint's own pixel.
+
+    Returns:
+        (B, 2N, H, W) with channels (2i, 2i+1) = (dx, dy) / |(dx, dy)| toward keypoint i.
+    """
+    B, N, _ = keypoints_uv.shape
+    v, u = torch.meshgrid(
+        torch.arange(height, dtype=keypoints_uv.dtype, device=keypoints_uv.device),
+        torch.arange(width, dtype=keypoints_uv.dtype, device=keypoints_uv.device),
+        indexing="ij",
+    )
+    pix = torch.stack([u, v], 0)  # (2, H, W)
+    d = keypoints_uv[..., None, None] - pix  # (B, N, 2, H, W)
+    d = d / d.norm(dim=2, keepdim=True).clamp_min(eps)
+    return d.reshape(B, 2 * N, height, width)  # (B, 2N, H, W)

@@ -1,0 +1,53 @@
+"""Evaluate trained estimators and the paper's baselines on BOP splits (estimator/evaluate.py).
+
+Usage:
+    python scripts/evaluate_estimator.py --checkpoint runs/mug/estimator.pt \
+        --data data/mug/test data/mug/test_occluded --out results/mug [--skip-bad]
+
+Writes tables.md, results.json, fig4_accuracy_vs_occlusion.png, accuracy_vs_baseline.png,
+fig5_hard_cases.png and bop_<method>_<split>.csv to --out, and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from estimator.evaluate import METHODS, EvalConfig, run_evaluation  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument(
+        "--checkpoint", nargs="+", required=True, help="estimator .pt file(s), one per object"
+    )
+    p.add_argument("--data", nargs="+", required=True, help="BOP split folders")
+    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    p.add_argument("--max-pairs", type=int, default=0, help="pairs per split (0: all)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the baselines' voting")
+    p.add_argument("--hard-cases", type=int, default=4, help="pairs in Fig. 5")
+    p.add_argument("--skip-bad", action="store_true", help="skip corrupt images with a warning")
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--no-progress-bar", action="store_true")
+    a = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(a.threads)
+    cfg = EvalConfig(
+        methods=tuple(a.methods),
+        max_pairs=a.max_pairs,
+        seed=a.seed,
+        num_hard_cases=a.hard_cases,
+        skip_bad=a.skip_bad,
+        progress=not a.no_progress_bar,
+    )
+    run_evaluation(a.checkpoint, a.data, a.out, cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

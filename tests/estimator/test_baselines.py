@@ -1,0 +1,122 @@
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from estimator.baselines import (
+    late_fusion,
+    monocular_pnp,
+    triangulate_keypoints,
+    vote_keypoints_2d,
+)
+from estimator.features import vertex_field_target
+from estimator.geometry import make_transform, project, transform_points
+
+K = np.array([[300.0, 0.0, 79.5], [0.0, 300.0, 59.5], [0.0, 0.0, 1.0]])
+H, W = 120, 160
+
+
+def _keypoints_obj():
+    rng = np.random.default_rng(3)
+    kp = rng.uniform(-0.05, 0.05, (8, 3))
+    return np.vstack([kp, np.zeros((1, 3))])  # (9, 3) metres
+
+
+def _pose(seed=0, z=0.6):
+    rng = np.random.default_rng(seed)
+    R = Rotation.from_rotvec(rng.normal(size=3) * 0.7).as_matrix()
+    return make_transform(R, np.array([0.02, -0.01, z]))
+
+
+def _field(kp_uv, mask):
+    """Exact PVNet field toward kp_uv (N, 2) and logits of ``mask`` (H, W)."""
+    field = vertex_field_target(torch.tensor(kp_uv, dtype=torch.float32)[None], H, W)[0]
+    seg = torch.where(torch.as_tensor(mask), 5.0, -5.0)[None]  # (1, H, W)
+    return seg, field
+
+
+def test_vote_recovers_known_keypoints_from_exact_field():
+    mask = np.zeros((H, W), bool)
+    mask[30:90, 40:120] = True
+    kp_uv = np.array([[37.3, 22.7], [80.6, 61.2], [150.1, 100.9], [60.0, 60.0]])
+    seg, field = _field(kp_uv, mask)
+    res = vote_keypoints_2d(seg, field, num_hypotheses=64)
+    assert res.found
+    assert res.keypoints.shape == (4, 2)
+    np.testing.assert_array_less(np.linalg.norm(res.keypoints - kp_uv, axis=1), 0.5)
+    assert np.all(res.confidence > 0.9)
+
+
+def test_vote_resists_corrupted_pixels():
+    mask = np.zeros((H, W), bool)
+    mask[30:90, 40:120] = True
+    kp_uv = np.array([[70.2, 44.9]])
+    seg, field = _field(kp_uv, mask)
+    rng = torch.Generator().manual_seed(0)
+    noise = torch.rand(field.shape, generator=rng) < 0.3  # 30 % of the vectors random
+    field = torch.where(noise, torch.randn(field.shape, generator=rng), field)
+    res = vote_keypoints_2d(seg, field, num_hypotheses=128)
+    assert np.linalg.norm(res.keypoints[0] - kp_uv[0]) < 0.5
+
+
+def test_vote_fails_on_empty_mask():
+    mask = np.zeros((H, W), bool)
+    mask[0, :3] = True  # 3 pixels < MIN_MASK_PIXELS
+    seg, field = _field(np.array([[10.0, 10.0]]), mask)
+    res = vote_keypoints_2d(seg, field)
+    assert not res.found
+    assert np.all(np.isfinite(res.keypoints)) and np.all(res.confidence == 0)
+
+
+def test_vote_rejects_mismatched_shapes():
+    with pytest.raises(ValueError, match="vertex_field"):
+        vote_keypoints_2d(torch.zeros(1, H, W), torch.zeros(3, H, W))
+    with pytest.raises(ValueError, match="seg_logits"):
+        vote_keypoints_2d(torch.zeros(1, H, W + 1), torch.zeros(2, H, W))
+
+
+def test_pnp_recovers_known_pose():
+    kp_obj = _keypoints_obj()
+    T = _pose(1)
+    uv, _ = project(transform_points(T, kp_obj), K)
+    res = monocular_pnp(uv, kp_obj, K)
+    assert res.found
+    np.testing.assert_allclose(res.T_cam_obj, T, atol=1e-6)
+
+
+def test_pnp_fails_cleanly():
+    kp_obj = _keypoints_obj()
+    res = monocular_pnp(np.full((9, 2), np.nan), kp_obj, K)
+    assert not res.found and np.all(np.isfinite(res.T_cam_obj))
+    with pytest.raises(ValueError, match="kp2d"):
+        monocular_pnp(np.zeros((3, 2)), kp_obj[:3], K)
+    with pytest.raises(ValueError, match="keypoints_obj"):
+        monocular_pnp(np.zeros((9, 2)), kp_obj[:5], K)
+
+
+@pytest.mark.parametrize("solver", ["svd", "soft_ransac"])
+def test_late_fusion_recovers_pose_from_two_known_cameras(solver):
+    kp_obj = _keypoints_obj()
+    T_ref_obj = _pose(2)
+    R_q = Rotation.from_rotvec([0.0, -0.3, 0.05]).as_matrix()
+    T_query_ref = make_transform(R_q, np.array([0.15, 0.01, 0.03]))
+    kp_ref = transform_points(T_ref_obj, kp_obj)
+    uv_ref, _ = project(kp_ref, K)
+    uv_q, _ = project(transform_points(T_query_ref, kp_ref), K)
+    res = late_fusion(uv_ref, uv_q, K, T_query_ref, kp_obj, solver=solver)
+    assert res.found
+    np.testing.assert_allclose(res.keypoints_ref, kp_ref, atol=1e-6)
+    np.testing.assert_allclose(res.T_ref_obj, T_ref_obj, atol=1e-5)
+
+
+def test_late_fusion_fails_on_points_behind_camera_and_bad_solver():
+    kp_obj = _keypoints_obj()
+    # Query camera = reference camera rotated by pi about y: nothing is in front of both.
+    T_query_ref = make_transform(Rotation.from_rotvec([0, np.pi, 0]).as_matrix(), np.zeros(3))
+    uv = np.tile([[80.0, 60.0]], (9, 1)) + np.arange(9)[:, None]
+    res = late_fusion(uv, uv[::-1], K, T_query_ref, kp_obj)
+    assert not res.found and np.all(np.isfinite(res.T_ref_obj))
+    with pytest.raises(ValueError, match="solver"):
+        late_fusion(uv, uv, K, np.eye(4), kp_obj, solver="ransac")
+    with pytest.raises(ValueError, match="T_query_ref"):
+        triangulate_keypoints(uv, uv, K, np.ones((4, 4)))

@@ -1,0 +1,160 @@
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from estimator import bop
+from estimator.evaluate import (
+    METHODS,
+    EvalConfig,
+    PairResult,
+    accuracy_table,
+    coarse_fine_table,
+    evaluate_split,
+    keypoint_table,
+    run_evaluation,
+)
+from estimator.model import EstimatorConfig, TwoViewEstimator
+
+sys.path.insert(0, str(Path(__file__).parent))
+from tiny_bop import OBJ_ID, make_tiny_bop, tiny_object  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    root = make_tiny_bop(tmp_path_factory.mktemp("evalbop"), n_train=0, n_test=1, n_views=3)
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), tiny_object()).eval()
+    ckpt = root / "est.pt"
+    est.save(ckpt)
+    return root, ckpt
+
+
+def test_untrained_model_produces_every_table_and_file(setup, tmp_path):
+    root, ckpt = setup
+    cfg = EvalConfig(max_pairs=1, num_hypotheses=16, num_hard_cases=2, progress=False)
+    rep = run_evaluation(
+        [ckpt], [root / "test", root / "occluded"], tmp_path, cfg, log=lambda s: None
+    )
+    assert len(rep.results) == 2 * 1 * len(METHODS)
+    t1 = rep.tables["table1_occluded"]
+    assert t1.columns == ["object", *METHODS]
+    assert t1.rows[-1][0] == "average" and len(t1.rows) == 2
+    assert rep.tables["table2_test"].columns[0] == "object"
+    assert [r[0] for r in rep.tables["table3_test"].rows] == ["ours_coarse", "ours", "ours_svd"]
+    for name in (
+        "tables.md",
+        "results.json",
+        "fig4_accuracy_vs_occlusion.png",
+        "accuracy_vs_baseline.png",
+        "fig5_hard_cases.png",
+    ):
+        assert (tmp_path / name).stat().st_size > 0, name
+    import json
+
+    summary = json.loads((tmp_path / "results.json").read_text())
+    assert len(summary["checkpoints"][0]["sha256"]) == 64
+    assert len(summary["per_pair"]) == len(rep.results)
+    for method in METHODS:
+        rows = bop.read_results_csv(tmp_path / f"bop_{method}_test.csv")
+        found = [r for r in rep.results if r.method == method and r.split == "test" and r.found]
+        assert len(rows) == len(found)
+        for row, r in zip(rows, found, strict=True):
+            assert (row.scene_id, row.im_id, row.obj_id) == (r.scene_id, r.im_id, OBJ_ID)
+            np.testing.assert_allclose(row.t, np.asarray(r.T_ref_obj)[:3, 3], atol=1e-6)
+    assert all(np.isfinite(np.asarray(r.T_ref_obj)).all() for r in rep.results)
+
+
+def _result(method, obj_id, success, add=0.01, kerr=0.02):
+    return PairResult(
+        "s",
+        method,
+        obj_id,
+        f"o{obj_id}",
+        0,
+        0,
+        1,
+        add,
+        success,
+        kerr,
+        0.5,
+        0.1,
+        0.01,
+        True,
+        0.5,
+        np.eye(4).tolist(),
+    )
+
+
+def test_tables_hand_computed():
+    rs = [
+        _result("ours", 1, True),
+        _result("ours", 1, False),
+        _result("monocular", 1, False),
+        _result("monocular", 1, False),
+        _result("ours", 2, True),
+        _result("monocular", 2, True),
+    ]
+    t = accuracy_table(rs)
+    assert t.columns == ["object", "monocular", "ours"]
+    assert t.rows[0][1:] == [0.0, 50.0] and t.rows[1][1:] == [100.0, 100.0]
+    assert t.rows[2][1:] == [50.0, 75.0]  # average over objects
+    t2 = keypoint_table(rs)
+    assert t2.rows[0][1:] == [pytest.approx(2.0), 2]
+    rs3 = [
+        _result("ours_coarse", 1, False, add=0.04),
+        _result("ours_coarse", 1, True, add=0.02),
+        _result("ours", 1, True, add=0.01),
+    ]
+    t3 = coarse_fine_table(rs3)
+    assert t3.rows[0][:4] == ["ours_coarse", pytest.approx(3.0), pytest.approx(3.0), 50.0]
+
+
+def test_checkpoint_for_another_object_is_a_clear_error(setup, tmp_path):
+    root, _ = setup
+    obj = tiny_object()
+    other = type(
+        "Obj",
+        (),
+        dict(
+            name="other",
+            obj_id=OBJ_ID + 1,
+            keypoints=obj.keypoints,
+            points=obj.points,
+            diameter=obj.diameter,
+            symmetries=obj.symmetries,
+            is_symmetric=False,
+        ),
+    )()
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), other)
+    with pytest.raises(ValueError, match=rf"obj_id {OBJ_ID + 1}.*annotates obj_ids \[{OBJ_ID}\]"):
+        evaluate_split(est, root / "test", EvalConfig(progress=False))
+    est.save(tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="no checkpoint for the objects"):
+        run_evaluation(
+            [tmp_path / "other.pt"], [root / "test"], tmp_path, EvalConfig(progress=False)
+        )
+
+
+def test_corrupt_image_names_the_file_or_is_skipped_and_counted(setup, tmp_path):
+    root, _ = setup
+    import shutil
+
+    split = tmp_path / "bad"
+    shutil.copytree(root / "test", split / "test")
+    shutil.copytree(root / "models", split / "models")
+    bad = split / "test" / "000000" / "rgb" / "000000.png"
+    bad.write_bytes(b"not a png")
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), tiny_object()).eval()
+    cfg = EvalConfig(methods=("ours",), progress=False)
+    with pytest.raises(ValueError, match="000000.png"):
+        evaluate_split(est, split / "test", cfg)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        res, ds, _ = evaluate_split(
+            est, split / "test", EvalConfig(methods=("ours",), skip_bad=True, progress=False)
+        )
+    assert ds.num_skipped >= 1
+    assert any("skipped" in str(x.message) for x in w)
+    assert len(res) == 1  # pair (0, 1) is skipped, pair (1, 2) evaluated once

@@ -1,0 +1,200 @@
+import os
+import pickle
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from estimator.checkpoint import atomic_torch_save, capture_rng_state, restore_rng_state
+from estimator.model import TwoViewEstimator
+from estimator.train import TrainConfig, load_config, lr_factor, train
+
+sys.path.insert(0, str(Path(__file__).parent))
+from tiny_bop import OBJ_ID, make_tiny_bop  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def tiny_root(tmp_path_factory):
+    return make_tiny_bop(tmp_path_factory.mktemp("tinybop"), n_train=3, n_test=1, n_views=4)
+
+
+def _tiny_cfg(root, out, **kw):
+    d = dict(
+        data=(str(root / "train"),),
+        obj_id=OBJ_ID,
+        preset="tiny",
+        steps=2,
+        batch_size=1,
+        val_every=2,
+        ckpt_every=1,
+        val_scenes=1,
+        val_max_pairs=1,
+        warmup_steps=1,
+        out_dir=str(out),
+        progress=False,
+        threads=1,
+    )
+    d.update(kw)
+    return TrainConfig(**d)
+
+
+def test_yaml_config_round_trip_and_unknown_keys(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("data: [a/train]\nobj_id: 8\nsteps: 7\nestimator: {coarse_spacing: 0.03}\n")
+    cfg = load_config(p, {"lr": 0.01})
+    assert cfg.data == ("a/train",) and cfg.steps == 7 and cfg.lr == 0.01
+    assert cfg.estimator == {"coarse_spacing": 0.03}
+    assert TrainConfig.from_dict(cfg.to_dict()) == cfg
+    p.write_text("steps: 3\nlearning_rate: 1\nbogus: 2\n")
+    with pytest.raises(ValueError, match=r"\['bogus', 'learning_rate'\]"):
+        load_config(p)
+    with pytest.raises(ValueError, match="unknown EstimatorConfig fields"):
+        TrainConfig(estimator={"not_a_field": 1})
+    with pytest.raises(ValueError, match="batch_size"):
+        TrainConfig(batch_size=0)
+
+
+def test_lr_schedule_warmup_then_cosine():
+    assert lr_factor(0, 10, 110, 0.1) == pytest.approx(0.1)
+    assert lr_factor(9, 10, 110, 0.1) == pytest.approx(1.0)
+    assert lr_factor(10, 10, 110, 0.1) == pytest.approx(1.0)
+    assert lr_factor(60, 10, 110, 0.1) == pytest.approx(0.1 + 0.9 * 0.5)  # half way: cos = 0
+    assert lr_factor(110, 10, 110, 0.1) == pytest.approx(0.1)
+
+
+def test_rng_state_survives_weights_only_round_trip(tmp_path):
+    random.seed(1)
+    np.random.seed(2)
+    torch.manual_seed(3)
+    state = capture_rng_state()
+    atomic_torch_save({"rng": state}, tmp_path / "r.pt")
+    expect = (random.random(), np.random.rand(), torch.rand(()).item())
+    loaded = torch.load(tmp_path / "r.pt", weights_only=True)["rng"]
+    restore_rng_state(loaded)
+    assert (random.random(), np.random.rand(), torch.rand(()).item()) == expect
+
+
+def test_atomic_save_keeps_old_file_when_save_fails(tmp_path):
+    p = tmp_path / "x.pt"
+    atomic_torch_save({"a": torch.ones(2)}, p)
+    with pytest.raises((pickle.PicklingError, AttributeError)):  # unpicklable
+        atomic_torch_save({"a": lambda: 0}, p)  # lambdas cannot be pickled
+    assert torch.equal(torch.load(p, weights_only=True)["a"], torch.ones(2))
+    assert [q.name for q in tmp_path.iterdir()] == ["x.pt"]
+
+
+def test_train_checkpoints_export_and_resume_checks(tiny_root, tmp_path):
+    out = tmp_path / "run"
+    cfg = _tiny_cfg(tiny_root, out)
+    res = train(cfg)
+    assert (res.start_step, res.final_step) == (0, 2)
+    ckpt = torch.load(out / "last.pt", weights_only=True)
+    assert ckpt["step"] == 2
+    assert set(ckpt) >= {
+        "model",
+        "optimizer",
+        "scheduler",
+        "rng",
+        "train_config",
+        "estimator_config",
+        "best_metric",
+    }
+    assert ckpt["train_config"]["obj_id"] == OBJ_ID
+    assert ckpt["scheduler"]["last_epoch"] == 2
+    assert (out / "best.pt").is_file()
+    est = TwoViewEstimator.load(out / "estimator.pt")
+    assert est.object_model.obj_id == OBJ_ID
+    assert (out / "estimator.pt").stat().st_size < (out / "last.pt").stat().st_size
+    assert list((out / "tb").iterdir())
+    with pytest.raises(ValueError, match="resume"):
+        train(cfg)  # last.pt exists: refuse to overwrite without resume
+    with pytest.raises(ValueError, match=r"lr: saved 0.001 vs now 0.002"):
+        train(_tiny_cfg(tiny_root, out, lr=0.002), resume=True)
+    with pytest.raises(ValueError, match=r"estimator.head_hidden"):
+        train(_tiny_cfg(tiny_root, out, estimator={"head_hidden": 4}), resume=True)
+    again = train(cfg, resume=True)  # already finished: nothing to do, nothing lost
+    assert (again.start_step, again.final_step) == (2, 2)
+
+
+def _cli(cfg_path, out, *extra):
+    return [
+        sys.executable,
+        str(REPO / "scripts" / "train_estimator.py"),
+        "--config",
+        str(cfg_path),
+        f"out_dir={out}",
+        *extra,
+    ]
+
+
+def _write_cfg(path, root, **kw):
+    cfg = _tiny_cfg(root, "unused", **kw).to_dict()
+    import yaml
+
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_step_then_resume_finishes(tiny_root, tmp_path):
+    out = tmp_path / "killed"
+    cfg_path = _write_cfg(tmp_path / "c.yaml", tiny_root, steps=8, ckpt_every=2, val_every=4)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen(
+        _cli(cfg_path, out), env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    deadline = time.time() + 300
+    while not (out / "last.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(random.uniform(0.0, 1.5))  # somewhere in the next steps, maybe mid-write
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    saved = torch.load(out / "last.pt", weights_only=True)["step"]  # never torn
+    assert 1 <= saved < 8
+    r = subprocess.run(
+        _cli(cfg_path, out, "--resume"),
+        env=env,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"start_step={saved} final_step=8" in r.stdout
+    assert torch.load(out / "last.pt", weights_only=True)["step"] == 8
+    assert not list(out.glob(".*.tmp"))
+    TwoViewEstimator.load(out / "estimator.pt")
+
+
+def test_torchrun_two_cpu_processes(tiny_root, tmp_path):
+    out = tmp_path / "ddp"
+    cfg_path = _write_cfg(tmp_path / "c.yaml", tiny_root, steps=3, ckpt_every=3, val_every=3)
+    torchrun = shutil.which("torchrun", path=str(Path(sys.executable).parent))
+    assert torchrun is not None
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
+    cmd = [
+        torchrun,
+        "--standalone",
+        "--nproc_per_node=2",
+        str(REPO / "scripts" / "train_estimator.py"),
+        "--config",
+        str(cfg_path),
+        f"out_dir={out}",
+        "device=cpu",
+    ]
+    r = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert r.stdout.count("final_step=3") == 1  # only rank 0 reports
+    ckpt = torch.load(out / "last.pt", weights_only=True)
+    assert ckpt["step"] == 3
+    assert not any(k.startswith("module.") for k in ckpt["model"])
+    TwoViewEstimator.load(out / "estimator.pt")
