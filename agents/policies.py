@@ -1,0 +1,444 @@
+"""Reference policies for baseline selection, all with SB3's ``predict`` signature.
+
+``predict(obs, state=None, episode_start=None, deterministic=True) -> (action, state)``, so
+``agents.evaluate`` runs them and a trained ``PPO`` alike. Optional ``reset(seed)`` is called
+by the evaluation before each episode (the oracle needs the episode's seed; the random
+policy uses it to be reproducible per episode). Actions are for ``StereoPose/Tabletop-v0``:
+the query camera's displacement in the reference camera frame (OpenCV: x right, y down,
+z forward) divided by ``max_baseline``, in [-1, 1]^3.
+
+Which policy may see what:
+    * ``FixedPolicy``, ``RandomPolicy``: nothing.
+    * ``HeuristicPolicy``: the observation only (deployable), see its docstring.
+    * ``OraclePolicy``: the GROUND TRUTH, by replaying the episode in a private copy of the
+      env for every candidate move; the upper bound over the candidates, not deployable.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from agents.make_env import DEFAULT_ENV_ID
+
+DIRECTIONS: dict[str, tuple[float, float, float]] = {
+    "left": (-1.0, 0.0, 0.0),
+    "right": (1.0, 0.0, 0.0),
+    "up": (0.0, -1.0, 0.0),  # OpenCV y points down
+    "forward": (0.0, 0.0, 1.0),
+}
+"""Unit directions in the reference camera frame (OpenCV)."""
+
+FIXED_MAGNITUDES_M: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3)
+"""Magnitudes of the fixed policies, metres."""
+
+DEFAULT_MAX_BASELINE = 0.3
+"""The env's default ``max_baseline``, metres."""
+
+
+def _batched(obs: Any) -> tuple[bool, int]:
+    """(is_batched, batch size) of a Dict observation (``state`` is (S,) or (B, S))."""
+    state = np.asarray(obs["state"]) if isinstance(obs, Mapping) else np.asarray(obs)
+    return (state.ndim == 2, state.shape[0] if state.ndim == 2 else 1)
+
+
+class FixedPolicy:
+    """Always the same displacement.
+
+    Args:
+        displacement_m: (3,) query displacement in the reference camera frame, metres.
+        max_baseline: the env's ``max_baseline``, metres (the action is
+            ``displacement_m / max_baseline``).
+        name: a label for tables.
+    """
+
+    def __init__(
+        self,
+        displacement_m: Sequence[float] | np.ndarray,
+        max_baseline: float = DEFAULT_MAX_BASELINE,
+        name: str = "fixed",
+    ) -> None:
+        d = np.asarray(displacement_m, np.float64)
+        if d.shape != (3,) or not np.all(np.isfinite(d)):
+            raise ValueError(f"displacement_m: expected finite shape (3,), got {d!r}")
+        if not (np.isfinite(max_baseline) and max_baseline > 0):
+            raise ValueError(f"max_baseline: expected > 0 metres, got {max_baseline!r}")
+        if np.linalg.norm(d, np.inf) > max_baseline + 1e-9:
+            raise ValueError(
+                f"displacement_m: expected components within +-max_baseline={max_baseline}, "
+                f"got {d.tolist()}"
+            )
+        self.displacement_m = d
+        self.max_baseline = float(max_baseline)
+        self.name = name
+        self.action = (d / max_baseline).astype(np.float32)  # (3,) in [-1, 1]
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True
+    ) -> tuple[np.ndarray, None]:
+        """The fixed action ((3,) or (B, 3) for a batched observation)."""
+        batched, n = _batched(observation)
+        return (np.tile(self.action, (n, 1)) if batched else self.action.copy()), None
+
+
+def fixed_policies(
+    max_baseline: float = DEFAULT_MAX_BASELINE,
+    magnitudes_m: Sequence[float] = FIXED_MAGNITUDES_M,
+    directions: Mapping[str, Sequence[float]] | None = None,
+) -> dict[str, FixedPolicy]:
+    """The grid of fixed policies, named ``"<direction>-<magnitude in cm>cm"``.
+
+    Args:
+        max_baseline: the env's ``max_baseline``, metres.
+        magnitudes_m: displacement magnitudes, metres (each <= ``max_baseline``).
+        directions: name -> unit direction in the reference frame; None: ``DIRECTIONS``.
+
+    Returns:
+        name -> policy, e.g. ``"left-10cm"`` moves 0.1 m along -x.
+    """
+    directions = DIRECTIONS if directions is None else directions
+    out = {}
+    for dname, u in directions.items():
+        u = np.asarray(u, np.float64)
+        u = u / np.linalg.norm(u)
+        for m in magnitudes_m:
+            name = f"{dname}-{round(100 * m):d}cm"
+            out[name] = FixedPolicy(u * m, max_baseline, name=name)
+    return out
+
+
+class RandomPolicy:
+    """Uniform actions in [-1, 1]^3, reproducible per episode.
+
+    Args:
+        seed: base seed; ``reset(episode_seed)`` re-seeds with ``(seed, episode_seed)``, so
+            the same episode always gets the same random move.
+    """
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = int(seed)
+        self.name = "random"
+        self._rng = np.random.default_rng(self.seed)
+
+    def reset(self, seed: int) -> None:
+        """Re-seed for the episode reset with ``seed``."""
+        self._rng = np.random.default_rng([self.seed, int(seed)])
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True
+    ) -> tuple[np.ndarray, None]:
+        """A uniform random action ((3,) or (B, 3)); ``deterministic`` is ignored."""
+        batched, n = _batched(observation)
+        a = self._rng.uniform(-1.0, 1.0, size=(n, 3) if batched else (3,)).astype(np.float32)
+        return a, None
+
+
+def dominant_colour(object_model: Any) -> np.ndarray:
+    """The RGB colour in [0, 1] of the object's largest visual part (by surface area).
+
+    Args:
+        object_model: an ``ObjectModel`` (its ``visual_parts`` are used; a model's known
+            appearance, not a ground-truth pose).
+
+    Returns:
+        (3,) float RGB in [0, 1].
+    """
+    best, best_area = None, -1.0
+    for part in object_model.visual_parts:
+        v, f = np.asarray(part.vertices), np.asarray(part.faces)
+        area = 0.5 * np.linalg.norm(
+            np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1
+        )
+        if area.sum() > best_area:
+            best, best_area = np.asarray(part.rgba, np.float64)[:3], float(area.sum())
+    if best is None:
+        raise ValueError("object_model: expected at least one visual part, got none")
+    return best
+
+
+class HeuristicPolicy:
+    """Move away from the side where the target is cut by an occluder in the reference crop.
+
+    Uses only ``obs["ref"]`` (the (S, S, 3) uint8 reference crop around the estimated
+    centre) and the target's known colours (its visual parts', ``HeuristicPolicy.from_object``);
+    no ground truth, no state. Steps, on the crop:
+
+    1. target pixels: chromaticity ``rgb / sum(rgb)`` within ``colour_tol`` of the target
+       colour's (brightness-invariant, so shading does not matter), not too dark; keep the
+       connected component nearest the crop centre;
+    2. table colours: 2-means of the crop's outer border pixels (mostly table);
+    3. occluder pixels: the ring 2-4 px outside the target mask whose colour is farther than
+       ``table_tol`` from both table colours and matches none of the object's other part
+       colours (e.g. the mug's white handle);
+    4. direction: the mean image offset (u right, v down) of the occluder pixels from the
+       target's centroid, with the upward component dropped (seen from above a table, what
+       lies above the target in the image is behind it, not in front);
+    5. move ``magnitude_m`` opposite to it in the reference camera's image plane (x right,
+       y down): an occluder on the left -> move right; below -> move up (-y).
+
+    When there are fewer than ``min_target_px`` target pixels or ``min_occluder_px``
+    occluder pixels, the move is ``default_displacement_m``.
+
+    Args:
+        target_rgb: (3,) target colour in [0, 1] (e.g. ``dominant_colour(obj)``).
+        other_rgbs: (P, 3) colours in [0, 1] of the object's other parts (not occluders).
+        magnitude_m: length of the evasive move, metres.
+        default_displacement_m: (3,) move when no occlusion is detected, reference frame,
+            metres.
+        max_baseline: the env's ``max_baseline``, metres.
+        colour_tol: chromaticity distance for target pixels (-).
+        table_tol: RGB distance in [0, 1] units for "not table" (-).
+        min_target_px: fewest target pixels to trust the mask.
+        min_occluder_px: fewest occluder pixels to call the target occluded.
+    """
+
+    def __init__(
+        self,
+        target_rgb: Sequence[float] | np.ndarray,
+        other_rgbs: Sequence[Sequence[float]] | np.ndarray = (),
+        magnitude_m: float = 0.2,
+        default_displacement_m: Sequence[float] = (0.2, 0.0, 0.0),
+        max_baseline: float = DEFAULT_MAX_BASELINE,
+        colour_tol: float = 0.08,
+        table_tol: float = 0.15,
+        min_target_px: int = 20,
+        min_occluder_px: int = 15,
+    ) -> None:
+        t = np.asarray(target_rgb, np.float64)
+        if t.shape != (3,) or not np.all((t >= 0) & (t <= 1)) or t.sum() <= 0:
+            raise ValueError(f"target_rgb: expected (3,) in [0, 1], not all zero, got {t!r}")
+        if not (0 < magnitude_m <= max_baseline):
+            raise ValueError(
+                f"magnitude_m: expected in (0, max_baseline={max_baseline}], got {magnitude_m}"
+            )
+        self.target_chroma = t / t.sum()
+        o = np.asarray(other_rgbs, np.float64).reshape(-1, 3)
+        self.other_rgbs = o
+        self.other_chroma = o / np.maximum(o.sum(-1, keepdims=True), 1e-6)  # (P, 3)
+        self.magnitude_m = float(magnitude_m)
+        self.default = FixedPolicy(default_displacement_m, max_baseline, name="default")
+        self.max_baseline = float(max_baseline)
+        self.colour_tol = float(colour_tol)
+        self.table_tol = float(table_tol)
+        self.min_target_px = int(min_target_px)
+        self.min_occluder_px = int(min_occluder_px)
+        self.name = "heuristic"
+        self.last_direction: np.ndarray | None = None  # (2,) image direction of the occluder
+
+    @classmethod
+    def from_object(cls, object_model: Any, **kwargs: Any) -> HeuristicPolicy:
+        """The heuristic for an ``ObjectModel``'s colours (dominant part + the others)."""
+        dom = dominant_colour(object_model)
+        others = [
+            np.asarray(p.rgba, np.float64)[:3]
+            for p in object_model.visual_parts
+            if not np.allclose(np.asarray(p.rgba, np.float64)[:3], dom)
+        ]
+        return cls(dom, np.asarray(others).reshape(-1, 3), **kwargs)
+
+    def occluder_direction(self, ref: np.ndarray) -> np.ndarray | None:
+        """Unit (u, v) image direction from the target towards its occluder, or None.
+
+        Args:
+            ref: (S, S, 3) uint8 reference crop.
+
+        Returns:
+            (2,) unit vector (u right, v down, v >= 0), or None when nothing is detected.
+        """
+        import cv2
+
+        img = np.asarray(ref, np.float64) / 255.0  # (S, S, 3)
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise ValueError(f"ref: expected shape (S, S, 3), got {img.shape}")
+        total = img.sum(-1, keepdims=True)  # (S, S, 1)
+        chroma = img / np.maximum(total, 1e-6)
+        target = (np.linalg.norm(chroma - self.target_chroma, axis=-1) < self.colour_tol) & (
+            total[..., 0] > 0.15
+        )
+        if target.sum() < self.min_target_px:
+            return None
+        n, labels, _, centroids = cv2.connectedComponentsWithStats(target.astype(np.uint8), 8)
+        c0 = np.array([(img.shape[1] - 1) / 2, (img.shape[0] - 1) / 2])
+        k = 1 + int(np.argmin(np.linalg.norm(centroids[1:] - c0, axis=1)))
+        target = labels == k
+        if target.sum() < self.min_target_px:
+            return None
+        t8 = target.astype(np.uint8)
+        inner = cv2.dilate(t8, np.ones((3, 3), np.uint8)).astype(bool)  # skips blended edges
+        ring = cv2.dilate(t8, np.ones((9, 9), np.uint8)).astype(bool) & ~inner
+        border = np.concatenate(
+            [
+                img[:2].reshape(-1, 3),
+                img[-2:].reshape(-1, 3),
+                img[:, :2].reshape(-1, 3),
+                img[:, -2:].reshape(-1, 3),
+            ]
+        )
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-3)
+        _, _, table = cv2.kmeans(border.astype(np.float32), 2, None, crit, 3, cv2.KMEANS_PP_CENTERS)
+        dist = np.linalg.norm(img[..., None, :] - table[None, None].astype(np.float64), axis=-1)
+        occluder = ring & (dist.min(-1) > self.table_tol)
+        for rgb, ch in zip(self.other_rgbs, self.other_chroma, strict=True):  # object's own parts
+            same = (np.linalg.norm(chroma - ch, axis=-1) < self.colour_tol) & (
+                total[..., 0] > 0.2 * rgb.sum()
+            )
+            occluder &= ~same
+        if occluder.sum() < self.min_occluder_px:
+            return None
+        vs, us = np.nonzero(occluder)
+        tv, tu = np.nonzero(target)
+        o = np.array([us.mean() - tu.mean(), max(vs.mean() - tv.mean(), 0.0)])
+        norm = float(np.linalg.norm(o))
+        return o / norm if norm > 1e-6 else None
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True
+    ) -> tuple[np.ndarray, None]:
+        """The evasive action ((3,), or (B, 3) for a batched observation)."""
+        batched, _ = _batched(observation)
+        refs = np.asarray(observation["ref"])
+        refs = refs if batched else refs[None]
+        actions = []
+        for ref in refs:
+            o = self.occluder_direction(ref)
+            self.last_direction = o
+            if o is None:
+                actions.append(self.default.action)
+            else:
+                d = -self.magnitude_m * np.array([o[0], o[1], 0.0])
+                actions.append((d / self.max_baseline).astype(np.float32))
+        a = np.stack(actions)
+        return (a if batched else a[0]), None
+
+
+def discrete_candidates(env_kwargs: Mapping[str, Any] | None = None) -> np.ndarray:
+    """The K candidate displacements of ``StereoPose/TabletopDiscrete-v0``, metres.
+
+    Args:
+        env_kwargs: the env settings (``max_baseline`` etc. change the candidates).
+
+    Returns:
+        (K, 3) displacements in the reference camera frame, metres.
+    """
+    import envs  # noqa: F401  (registers the ids)
+
+    env = gym.make("StereoPose/TabletopDiscrete-v0", **dict(env_kwargs or {}))
+    try:
+        return np.asarray(env.unwrapped.candidate_displacements, np.float64).copy()
+    finally:
+        env.close()
+
+
+def with_depth_offsets(candidates_m: np.ndarray, z_offsets_m: Sequence[float]) -> np.ndarray:
+    """Candidates plus copies shifted along the reference optical axis (z).
+
+    ``TabletopDiscreteEnv``'s candidates all lie in the reference image plane (z = 0) while the
+    continuous action reaches |z| <= max_baseline; an oracle over the plane alone is not an
+    upper bound for a continuous policy. This widens its candidate set.
+
+    Args:
+        candidates_m: (K, 3) displacements in the reference camera frame, metres.
+        z_offsets_m: extra z values (e.g. ``(-0.15, -0.3)``: moving back), metres.
+
+    Returns:
+        (K * (1 + len(z_offsets_m)), 3) candidates: the originals first, then each offset.
+    """
+    c = np.asarray(candidates_m, np.float64)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise ValueError(f"candidates_m: expected shape (K, 3), got {c.shape}")
+    shifted = [c + np.array([0.0, 0.0, float(z)]) for z in z_offsets_m]
+    return np.concatenate([c, *shifted])
+
+
+class OraclePolicy:
+    """The best of K candidate moves, chosen with the GROUND TRUTH (an upper bound).
+
+    For each episode (``reset(seed)``) it resets a private copy of the env with the same
+    seed once per candidate, steps it with that candidate and keeps the candidate with the
+    lowest ADD(-S) (``criterion="add"``, ties broken by the reward) or the highest reward
+    (``criterion="reward"``). Requires the env to be deterministic given the seed and the
+    action (it is; the copy's reference view is checked against the observation).
+    Not deployable: it sees the outcome of every move before choosing.
+
+    Args:
+        candidates_m: (K, 3) candidate displacements in the reference frame, metres (e.g.
+            ``discrete_candidates(env_kwargs)``).
+        env_kwargs: settings of the copy; must equal the evaluated env's.
+        env_id: the one-step env to copy (``StereoPose/Tabletop-v0``).
+        criterion: ``"add"`` or ``"reward"``.
+    """
+
+    def __init__(
+        self,
+        candidates_m: np.ndarray,
+        env_kwargs: Mapping[str, Any] | None = None,
+        env_id: str = DEFAULT_ENV_ID,
+        criterion: Literal["add", "reward"] = "add",
+    ) -> None:
+        import envs  # noqa: F401  (registers the ids)
+
+        c = np.asarray(candidates_m, np.float64)
+        if c.ndim != 2 or c.shape[1] != 3 or c.shape[0] < 1:
+            raise ValueError(f"candidates_m: expected shape (K, 3), got {c.shape}")
+        if criterion not in ("add", "reward"):
+            raise ValueError(f"criterion: expected 'add' or 'reward', got {criterion!r}")
+        self.env = gym.make(env_id, **dict(env_kwargs or {}))
+        self.max_baseline = float(self.env.unwrapped.max_baseline)
+        if np.abs(c).max() > self.max_baseline + 1e-9:
+            raise ValueError(
+                f"candidates_m: expected components within +-max_baseline={self.max_baseline}"
+            )
+        self.candidates_m = c
+        self.criterion = criterion
+        self.name = f"oracle-{criterion}"
+        self._seed: int | None = None
+        self._ref: np.ndarray | None = None
+        self._action: np.ndarray | None = None
+        self.last_adds: np.ndarray | None = None  # (K,) ADD(-S) of every candidate, metres
+        self.last_rewards: np.ndarray | None = None  # (K,)
+        self.history: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        """Per ``reset``: (seed, ADD(-S) (K,) m, reward (K,), success (K,)) of every candidate."""
+
+    def reset(self, seed: int) -> None:
+        """Try every candidate on the episode reset with ``seed`` and keep the best."""
+        adds, rewards, successes = [], [], []
+        for d in self.candidates_m:
+            obs, _ = self.env.reset(seed=int(seed))
+            _, reward, _, _, info = self.env.step((d / self.max_baseline).astype(np.float32))
+            adds.append(float(info["add_or_add_s"]))
+            rewards.append(float(reward))
+            successes.append(bool(info["is_success"]))
+        adds_a, rewards_a = np.asarray(adds), np.asarray(rewards)
+        self.history.append((int(seed), adds_a, rewards_a, np.asarray(successes)))
+        if self.criterion == "add":
+            best = int(np.lexsort((-rewards_a, adds_a))[0])
+        else:
+            best = int(np.argmax(rewards_a))
+        self._seed = int(seed)
+        self._ref = np.asarray(obs["ref"]).copy()
+        self._action = (self.candidates_m[best] / self.max_baseline).astype(np.float32)
+        self.last_adds, self.last_rewards = adds_a, rewards_a
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True
+    ) -> tuple[np.ndarray, None]:
+        """The best candidate's action for the episode given to ``reset`` ((3,))."""
+        if self._action is None:
+            raise RuntimeError(
+                "OraclePolicy.predict: call reset(seed) with the episode's seed first"
+            )
+        if _batched(observation)[0]:
+            raise ValueError("observation: OraclePolicy takes one (unbatched) observation")
+        if not np.array_equal(np.asarray(observation["ref"]), self._ref):
+            raise RuntimeError(
+                f"OraclePolicy.predict: the observation is not the episode reset with seed "
+                f"{self._seed} (reset(seed) must be given the evaluated episode's seed)"
+            )
+        return self._action.copy(), None
+
+    def close(self) -> None:
+        """Close the private env copy."""
+        self.env.close()

@@ -1,0 +1,101 @@
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from agents.evaluate import evaluate
+from agents.train import (
+    PPOConfig,
+    config_from_dict,
+    last_checkpoint,
+    load_config,
+    save_model,
+    train,
+)
+
+
+def test_shipped_config_loads():
+    cfg = load_config("configs/ppo.yaml")
+    assert cfg.env_id == "StereoPose/Tabletop-v0"
+    assert cfg.policy == "MultiInputPolicy"
+    assert cfg.n_envs == 2
+    assert cfg.env_kwargs["estimator"] == "analytic"
+
+
+def test_unknown_keys_are_listed():
+    with pytest.raises(ValueError, match=r"unknown keys \['bogus', 'n_stepz'\]"):
+        config_from_dict({"StereoPose/Tabletop-v0": {"n_stepz": 64, "bogus": 1, "seed": 1}})
+    with pytest.raises(ValueError, match="env_id"):
+        config_from_dict({"A-v0": {}, "B-v0": {}})
+    with pytest.raises(ValueError, match="env_id"):
+        config_from_dict({"A-v0": {}}, env_id="B-v0")
+    with pytest.raises(ValueError, match="n_steps"):
+        config_from_dict({"A-v0": {"n_steps": 0}})
+
+
+def test_yaml_round_trip():
+    cfg = PPOConfig(n_steps=32, env_kwargs={"estimator": "analytic"}, policy_kwargs={"a": [1]})
+    assert config_from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
+
+
+def test_last_checkpoint_picks_most_steps(tmp_path):
+    assert last_checkpoint(tmp_path / "missing") is None
+    for n in (512, 2048, 1024):
+        (tmp_path / f"ppo_{n}_steps.zip").write_bytes(b"")
+    (tmp_path / "ppo_9999_steps.zip.tmp").write_bytes(b"")
+    assert last_checkpoint(tmp_path).name == "ppo_2048_steps.zip"
+
+
+def test_ppo_trains_saves_reloads_and_resumes(tmp_path, monitor_env):
+    cfg = PPOConfig(
+        env_kwargs={"estimator": "analytic"},
+        n_envs=1,
+        n_timesteps=64,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        eval_freq=32,
+        n_eval_episodes=2,
+        checkpoint_freq=32,
+        policy_kwargs={"net_arch": [16]},
+    )
+    run = tmp_path / "run"
+    result = train(cfg, run, vec_cls=DummyVecEnv, progress_bar=False)
+    assert result.num_timesteps == 64 and result.new_timesteps == 64
+    assert last_checkpoint(run / "checkpoints").name == "ppo_64_steps.zip"
+    assert (run / "best_model.zip").exists() and (run / "eval" / "evaluations.npz").exists()
+    assert list((run / "tb").glob("PPO_1/events.out.tfevents.*"))
+    assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]
+
+    model = PPO.load(result.model_path, device="cpu")
+    rng = np.random.default_rng(0)
+    obs = {
+        "ref": rng.integers(0, 256, (4, 64, 64, 3), dtype=np.uint8),
+        "query": rng.integers(0, 256, (4, 64, 64, 3), dtype=np.uint8),
+        "state": rng.normal(size=(4, 17)).astype(np.float32),
+    }
+    a1, _ = model.predict(obs, deterministic=True)
+    path = save_model(model, tmp_path / "again")
+    a2, _ = PPO.load(path, device="cpu").predict(obs, deterministic=True)
+    assert a1.shape == (4, 3)
+    np.testing.assert_array_equal(a1, a2)
+    ev = evaluate({"ppo": model}, n_episodes=2, env=monitor_env)  # PPO runs through evaluate too
+    assert ev.summaries[0].n_episodes == 2 and np.isfinite(ev.summaries[0].mean_reward)
+
+    resumed = train(
+        dataclasses.replace(cfg, n_timesteps=96),
+        run,
+        resume=True,
+        vec_cls=DummyVecEnv,
+        progress_bar=False,
+    )
+    assert resumed.num_timesteps == 96 and resumed.new_timesteps == 32
+    assert last_checkpoint(run / "checkpoints").name == "ppo_96_steps.zip"
+    assert sorted(np.load(run / "eval" / "evaluations.npz")["timesteps"]) == [32, 64, 96]
+    lines = (run / "monitor" / "0.monitor.csv").read_text().splitlines()
+    assert len(lines) == 2 + 96  # header + column names + one row per one-step episode
