@@ -294,16 +294,14 @@ def candidate_sweep(
     import envs  # noqa: F401  (registers the ids)
 
     env = gym.make(env_id, **env_kwargs)
-    scale = float(env.unwrapped.max_baseline)
     add = np.zeros((len(seeds), len(c)))
     reward = np.zeros_like(add)
     success = np.zeros(add.shape, bool)
     try:
         for i, s in enumerate(seeds):
-            for k, d in enumerate(c):
-                env.reset(seed=int(s))
-                _, r, _, _, info = env.step((d / scale).astype(np.float32))
-                add[i, k], reward[i, k] = info["add_or_add_s"], r
+            env.reset(seed=int(s))
+            for k, info in enumerate(env.unwrapped.try_displacements(c)):
+                add[i, k], reward[i, k] = info["add_or_add_s"], info["reward"]
                 success[i, k] = info["is_success"]
     finally:
         env.close()

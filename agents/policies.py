@@ -357,7 +357,8 @@ class OraclePolicy:
     """The best of K candidate moves, chosen with the GROUND TRUTH (an upper bound).
 
     For each episode (``reset(seed)``) it resets a private copy of the env with the same
-    seed once per candidate, steps it with that candidate and keeps the candidate with the
+    seed, scores every candidate from that one reset (``TabletopEnv.try_displacements``) and
+    keeps the candidate with the
     lowest ADD(-S) (``criterion="add"``, ties broken by the reward) or the highest reward
     (``criterion="reward"``). Requires the env to be deterministic given the seed and the
     action (it is; the copy's reference view is checked against the observation).
@@ -404,14 +405,11 @@ class OraclePolicy:
 
     def reset(self, seed: int) -> None:
         """Try every candidate on the episode reset with ``seed`` and keep the best."""
-        adds, rewards, successes = [], [], []
-        for d in self.candidates_m:
-            obs, _ = self.env.reset(seed=int(seed))
-            _, reward, _, _, info = self.env.step((d / self.max_baseline).astype(np.float32))
-            adds.append(float(info["add_or_add_s"]))
-            rewards.append(float(reward))
-            successes.append(bool(info["is_success"]))
-        adds_a, rewards_a = np.asarray(adds), np.asarray(rewards)
+        obs, _ = self.env.reset(seed=int(seed))
+        infos = self.env.unwrapped.try_displacements(self.candidates_m)  # one reset, K moves
+        adds_a = np.array([float(i["add_or_add_s"]) for i in infos])
+        rewards_a = np.array([float(i["reward"]) for i in infos])
+        successes = [bool(i["is_success"]) for i in infos]
         self.history.append((int(seed), adds_a, rewards_a, np.asarray(successes)))
         if self.criterion == "add":
             best = int(np.lexsort((-rewards_a, adds_a))[0])

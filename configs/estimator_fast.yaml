@@ -6,9 +6,9 @@
 #   .venv/bin/python scripts/render_dataset.py --out data/mug --object mug --split train_occluded --occluded --seed 500000 --scenes 150 --views 10 --width 160 --height 120
 # Train (resumable; a killed run loses at most ckpt_every steps):
 #   .venv/bin/python scripts/train_estimator.py --config configs/estimator_fast.yaml [--resume]
-# Measured step time (batch 4, fast preset, 2 threads): CPU time ~3.8 s per step, i.e. about
-# 2-2.5 s wall on an idle 2-core machine (3.9-6.5 s when other jobs share it):
-# 2400 steps ~ 1.5-1.7 h idle. Shorten with `steps=...` on the command line if the machine is busy.
+# Measured step time (batch 4, 1 torch thread with OMP_WAIT_POLICY=PASSIVE): ~0.55 s per step on
+# an otherwise idle core (2 threads are 4-10x SLOWER on this shared 2-core machine: OpenMP
+# spin-waits), so 4000 steps take about 40-60 minutes.
 data: [data/mug/train, data/mug/train_occluded]
 val_data: []            # hold out the last val_scenes scenes of data
 val_scenes: 4
@@ -20,7 +20,7 @@ preset: fast
 # coarse cells, which makes a CPU training step affordable; prior_depth = the training pairs'
 # mean object depth.
 estimator: {coarse_shape: [16, 16, 16], coarse_spacing: 0.03}
-steps: 1500
+steps: 4000
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
@@ -31,11 +31,11 @@ center_jitter_m: 0.03
 val_every: 200
 ckpt_every: 100
 log_every: 10
-out_dir: runs/estimator-fast-mug
+out_dir: runs/estimator-fast-mug-4k
 seed: 0
 num_workers: 1
 augment: true
 skip_bad: false
-threads: 2
+threads: 1
 device: auto
 progress: true

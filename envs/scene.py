@@ -87,14 +87,14 @@ class SceneConfig:
     (pushed out where the two bounding circles would overlap)."""
     drop_height_m: float = 0.01
     """Height of an object's lowest point above the table when it is dropped, metres."""
-    settle_time_s: float = 0.3
+    settle_time_s: float = 0.2
     """Least simulated time the objects settle under physics after the drop, seconds."""
     max_settle_time_s: float = 0.8
     """Most simulated settling time, seconds: settling stops earlier once every body is at
     rest (speed below ``rest_speed``), checked every 0.05 s after ``settle_time_s``."""
     rest_speed: float = 0.02
     """Largest speed of a body (m/s, or rad/s about its centre) counted as at rest."""
-    timestep_s: float = 0.002
+    timestep_s: float = 0.004
     """Physics time step, seconds."""
     light_elevation_deg: tuple[float, float] = (35.0, 85.0)
     """Range of the key light's elevation above the table, degrees."""

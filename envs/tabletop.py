@@ -441,6 +441,48 @@ class TabletopEnv(gym.Env):
         self._done = terminated or truncated
         return self._get_obs(), reward, terminated, truncated, self._get_info(res, terms)
 
+    def try_displacements(self, displacements_m: np.ndarray) -> list[dict]:
+        """Score candidate moves from the current state without taking them (GROUND TRUTH).
+
+        An analysis tool for the oracle policy and candidate sweeps, never for an agent: for
+        each displacement it renders the query view, runs the estimator and scores the pose
+        exactly as :meth:`step` would, then restores the episode's state, so one reset serves
+        every candidate (instead of one reset per candidate). Candidate k's result is what
+        ``step`` with that displacement would return now.
+
+        Args:
+            displacements_m: (K, 3) query displacements in the reference camera frame, metres
+                (each component within ``max_baseline``).
+
+        Returns:
+            K ``info`` dicts as :meth:`step` returns them, each with its ``"reward"`` added.
+        """
+        if self._ref is None or self._done:
+            raise RuntimeError("try_displacements() needs a running episode: call env.reset()")
+        c = np.asarray(displacements_m, np.float64)
+        if c.ndim != 2 or c.shape[1] != 3 or not np.all(np.isfinite(c)):
+            raise ValueError(f"displacements_m: expected finite shape (K, 3), got {c.shape}")
+        if np.abs(c).max(initial=0.0) > self.max_baseline + 1e-9:
+            raise ValueError(
+                f"displacements_m: expected components within +-max_baseline={self.max_baseline}"
+            )
+        # the state a move changes, including the random stream (the analytic surrogate draws
+        # its noise from it), so candidate k scores exactly as ``step`` would with it now
+        rng_state = self.np_random.bit_generator.state
+        saved = (self._position_world.copy(), self._query_crop)
+        out = []
+        try:
+            for d in c:
+                res = self._move(d)
+                reward, terms = self._get_rew(res, self._result)
+                out.append({**self._get_info(res, terms), "reward": reward})
+                self._position_world, self._query_crop = saved[0].copy(), saved[1]
+                self.np_random.bit_generator.state = rng_state
+        finally:
+            self._position_world, self._query_crop = saved
+            self.np_random.bit_generator.state = rng_state
+        return out
+
     def render(self) -> np.ndarray | None:
         """Reference | query | estimated model points on the reference view, (H, 3W + 4, 3)."""
         if self.render_mode is None:

@@ -35,7 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from estimator import geometry, keypoints, solver, volume
+from estimator import geometry, keypoints, manifest, solver, volume
 from estimator.features import FeatureNet, ViewFeatures, normalize_rgb
 from estimator.types import Estimate
 
@@ -863,6 +863,7 @@ class TwoViewEstimator(nn.Module):
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"path: no checkpoint file at {path}")
+        manifest.verify(path)  # a shipped file must match its recorded SHA-256
         try:
             ckpt = torch.load(path, map_location=map_location, weights_only=True)
         except Exception as e:  # noqa: BLE001 - torch raises several types for a bad file

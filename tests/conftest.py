@@ -9,7 +9,7 @@ import pytest
 import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-torch.set_num_threads(min(2, torch.get_num_threads()))
+torch.set_num_threads(1)  # small tensors; more threads only spin on a shared CPU
 
 REPO = Path(__file__).resolve().parents[1]
 

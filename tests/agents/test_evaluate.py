@@ -68,7 +68,7 @@ def test_every_policy_runs_through_evaluate(monitor_env, tmp_path):
     # the oracle is never worse than any of its candidates (same seeds, same env)
     sweep = candidate_sweep(CANDS, eval_seeds(3), estimator="analytic")
     oracle_add = np.array([r.add for r in ev.records["oracle"]])
-    np.testing.assert_allclose(oracle_add, sweep.add.min(1), rtol=1e-9)
+    np.testing.assert_allclose(oracle_add, sweep.add.min(1), rtol=1e-6)  # float32 actions
     table = format_table(ev.summaries)
     assert all(name in table for name in policies)
     path = write_json(tmp_path / "eval.json", to_json_dict(ev, {"estimator": "analytic"}))

@@ -110,7 +110,8 @@ def test_oracle_picks_the_best_candidate(monitor_env):
         a, _ = oracle.predict(obs)
         np.testing.assert_allclose(a, cands[best] / 0.3, atol=1e-6)
         _, _, _, _, info = monitor_env.step(a)  # the evaluated env gives the same outcome
-        assert info["add_or_add_s"] == pytest.approx(oracle.last_adds[best], rel=1e-9)
+        # float32 actions: the camera differs from the oracle's float64 candidate by ~1e-9 m
+        assert info["add_or_add_s"] == pytest.approx(oracle.last_adds[best], rel=1e-6)
         obs_other, _ = monitor_env.reset(seed=seed + 1)
         with pytest.raises(RuntimeError, match="seed"):
             oracle.predict(obs_other)

@@ -461,3 +461,30 @@ def test_zero_baseline_gives_no_estimate(env):
     c = transform_points(info["T_ref_obj_est"], u.object_model.center[None])[0]
     np.testing.assert_allclose(c, info0["center_init_ref"], atol=1e-12)
     assert r == pytest.approx(info["reward_success"] + info["reward_dense"])
+
+
+def test_try_displacements_scores_like_step_and_leaves_the_episode_unchanged():
+    import gymnasium as gym
+
+    kwargs = dict(estimator="analytic", scene_config=SceneConfig(width=96, height=72))
+    env = gym.make("StereoPose/Tabletop-v0", **kwargs)
+    cands = np.array([[0.1, 0.0, 0.0], [-0.2, 0.05, 0.0]])
+    obs, _ = env.reset(seed=3)
+    infos = env.unwrapped.try_displacements(cands)
+    assert len(infos) == 2
+    for info in infos:
+        terms = info["reward_success"] + info["reward_dense"] + info["reward_move"]
+        assert info["reward"] == pytest.approx(terms)
+    # the same move taken afterwards gives the candidate's result (pose, noise draws, score)
+    _, reward, terminated, _, info = env.step(cands[1] / env.unwrapped.max_baseline)
+    np.testing.assert_allclose(info["T_world_cam_query"], infos[1]["T_world_cam_query"], atol=1e-9)
+    np.testing.assert_allclose(info["travel_m"], infos[1]["travel_m"], atol=1e-12)
+    assert info["add_or_add_s"] == pytest.approx(infos[1]["add_or_add_s"], rel=1e-9)
+    assert reward == pytest.approx(infos[1]["reward"], rel=1e-9)
+    assert terminated
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.try_displacements(cands)
+    env.reset(seed=3)
+    with pytest.raises(ValueError, match="max_baseline"):
+        env.unwrapped.try_displacements(np.array([[1.0, 0.0, 0.0]]))
+    env.close()

@@ -414,3 +414,20 @@ def test_symmetric_object_loss_is_the_same_for_every_equivalent_truth():
         assert not torch.allclose(
             plain.loss(out_p, tgt).kl_coarse, plain.loss(out_p, flipped).kl_coarse
         )
+
+
+def test_load_refuses_a_file_that_does_not_match_its_manifest(tmp_path):
+    from estimator import manifest
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.objects import ObjectModel
+    import trimesh
+
+    obj = ObjectModel.from_mesh(trimesh.creation.box((0.1, 0.06, 0.04)), name="box")
+    path = tmp_path / "est.pt"
+    TwoViewEstimator(EstimatorConfig.preset("tiny"), obj).save(path)
+    manifest.record(path, command="test")
+    TwoViewEstimator.load(path)  # matches: loads
+    with open(path, "ab") as f:
+        f.write(b"\0")
+    with pytest.raises(ValueError, match="does not match"):
+        TwoViewEstimator.load(path)

@@ -1,0 +1,121 @@
+"""The main job: ``gym.make("StereoPose/Tabletop-v0")`` rollouts with the shipped models.
+
+    python scripts/demo.py [--episodes 5] [--out demo.png]
+
+Runs a few seeded episodes with the shipped estimator (``checkpoints/estimator-mug.pt``)
+and PPO policy (``checkpoints/ppo-mug.zip``), prints a row per episode (chosen displacement,
+ADD(-S), success, camera travel, time per step) beside the same episodes under the best fixed
+policy, and writes ``demo.png``: reference view | chosen query view | the estimated model
+points over the reference view, one row per episode. Without the shipped files it says so and
+renders a scene picture instead. No GPU or display needed (``MUJOCO_GL=egl``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import envs  # noqa: E402, F401  (sets MUJOCO_GL, registers the env ids)
+
+DEMO_SEED_OFFSET = 20_000_000  # disjoint from training (0...) and evaluation (10_000_000...)
+
+
+def _scene_picture(out: Path) -> None:
+    from envs import TabletopScene
+
+    scene = TabletopScene("mug")
+    scene.reset(0)
+    view = scene.render(scene.sample_camera(np.random.default_rng(0)))
+    cv2.imwrite(str(out), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR))
+    scene.close()
+    print(f"wrote {out} (a rendered scene; train and ship the models for the full demo)")
+
+
+def _best_fixed_name(manifest: Path, default: str = "up-20cm") -> str:
+    if manifest.is_file():
+        entry = json.loads(manifest.read_text()).get("ppo-mug.zip", {})
+        return str(entry.get("best_fixed_policy", default))
+    return default
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checkpoints", type=Path, default=REPO / "checkpoints")
+    parser.add_argument("--episodes", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=REPO / "demo.png")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a shared 2-core CPU)")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes: expected >= 1, got {args.episodes}")
+
+    est_path = args.checkpoints / "estimator-mug.pt"
+    ppo_path = args.checkpoints / "ppo-mug.zip"
+    if not (est_path.is_file() and ppo_path.is_file()):
+        print(f"shipped models not found ({est_path.name}, {ppo_path.name} in {args.checkpoints})")
+        _scene_picture(args.out)
+        return 0
+
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.policies import fixed_policies
+    from estimator import manifest
+
+    torch.set_num_threads(args.threads)
+    manifest.verify(ppo_path)  # the estimator is verified by TwoViewEstimator.load
+    fixed_name = _best_fixed_name(args.checkpoints / manifest.MANIFEST_NAME)
+    policies = {"ppo": PPO.load(ppo_path, device="cpu"), fixed_name: fixed_policies()[fixed_name]}
+
+    env = gym.make("StereoPose/Tabletop-v0", object="mug", estimator=str(est_path))
+    header = (
+        f"{'episode':>8} {'policy':<10} {'displacement (m, ref frame)':>30} "
+        f"{'ADD(-S) mm':>10} {'success':>7} {'travel m':>8} {'step ms':>8}"
+    )
+    print(header)
+    print("-" * len(header))
+    rows, totals = [], {name: [] for name in policies}
+    t_start = time.perf_counter()
+    for i in range(args.episodes):
+        seed = DEMO_SEED_OFFSET + i
+        for name, policy in policies.items():
+            obs, _ = env.reset(seed=seed)
+            action, _ = policy.predict(obs, deterministic=True)
+            t0 = time.perf_counter()
+            obs, reward, terminated, truncated, info = env.step(action)
+            step_ms = 1000 * (time.perf_counter() - t0)
+            d = np.asarray(info["displacement_ref"])
+            print(
+                f"{seed:>8} {name:<10} {np.array2string(d, precision=3, suppress_small=True):>30} "
+                f"{1000 * info['add_or_add_s']:>10.1f} {'yes' if info['is_success'] else 'no':>7} "
+                f"{info['travel_m']:>8.3f} {step_ms:>8.0f}"
+            )
+            totals[name].append((info["is_success"], info["add_or_add_s"], info["travel_m"]))
+            if name == "ppo":
+                rows.append(env.render())
+    env.close()
+    print("-" * len(header))
+    for name, vals in totals.items():
+        s, a, t = (np.array(x, float) for x in zip(*vals, strict=True))
+        print(f"{name:<10} success {s.mean():.2f}  median ADD(-S) {1000 * np.median(a):.1f} mm  mean travel {t.mean():.3f} m")
+    print(f"{2 * args.episodes} episodes in {time.perf_counter() - t_start:.1f} s")
+
+    picture = np.concatenate(rows, axis=0)
+    tmp = args.out.with_name(f".{args.out.name}.tmp.png")
+    cv2.imwrite(str(tmp), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+    tmp.replace(args.out)
+    print(f"wrote {args.out}: reference | PPO's query view | estimated model points, one row per episode")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
