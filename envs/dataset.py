@@ -34,6 +34,7 @@ from tqdm import tqdm
 from envs.camera import look_at
 from envs.scene import SceneConfig, TabletopScene
 from estimator import bop
+from estimator.checkpoint import ensure_writable_dir
 from estimator.geometry import invert_transform
 from estimator.objects import ObjectModel
 
@@ -358,6 +359,7 @@ def render_dataset(
             elevation_deg=(10.0, 40.0),
             min_visib_fract=max(trajectory.min_visib_fract, 0.1),
         )
+    ensure_writable_dir(split_dir, "out_dir")  # a clear error before anything is rendered
     obj, obj_id = load_target(object_name)
     todo = [i for i in range(num_scenes) if not bop.is_scene_complete(split_dir, i)]
     scene = None

@@ -457,8 +457,10 @@ def _parse_ids(path: Path, d: Any) -> dict[int, Any]:
         )
     out: dict[int, Any] = {}
     for k, v in d.items():
-        if not (isinstance(k, str) and k.isdigit()):
+        if not (isinstance(k, str) and k.isascii() and k.isdigit()):
             raise BopFormatError(f"{path}: image id {k!r} is not a non-negative integer")
+        if int(k) in out:  # "0" and "00" name the same image
+            raise BopFormatError(f"{path}: image id {int(k)} appears twice (as {k!r})")
         out[int(k)] = v
     return out
 

@@ -169,9 +169,19 @@ class ObjectModel:
             raise ValueError(f"mesh: expected a trimesh.Trimesh, got {type(mesh).__name__}")
         if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
             raise ValueError(f"mesh of {name!r}: expected a mesh with faces, got 0 faces")
+        if not np.all(np.isfinite(mesh.vertices)):
+            bad = int((~np.isfinite(mesh.vertices)).any(axis=1).sum())
+            raise ValueError(f"mesh of {name!r}: expected finite vertices, got {bad} non-finite")
         if num_points < NUM_FPS_KEYPOINTS:
             raise ValueError(f"num_points: expected >= {NUM_FPS_KEYPOINTS}, got {num_points}")
         mesh = mesh.copy()
+        if mesh.is_watertight and mesh.volume < 0.0:  # inside-out: every face wound backwards
+            mesh.invert()
+            warnings.warn(
+                f"mesh of {name!r} is inside-out (negative volume); its faces were flipped",
+                UserWarning,
+                stacklevel=2,
+            )
 
         points = sample_surface_points(mesh, num_points, seed=seed)
         center = np.asarray(mesh.bounds.mean(axis=0), dtype=np.float64)
@@ -399,8 +409,15 @@ def farthest_point_sampling(
     return np.asarray(chosen, dtype=np.int64)
 
 
-def mesh_diameter(mesh: trimesh.Trimesh) -> float:
-    """Largest distance between two vertices (computed on the convex hull), metres."""
+def mesh_diameter(mesh: trimesh.Trimesh, exact_max_vertices: int = 3000) -> float:
+    """Largest distance between two vertices (computed on the convex hull), metres.
+
+    Exact (all pairs) when the hull has at most ``exact_max_vertices`` vertices. Larger hulls
+    (fine meshes of round objects, e.g. 1e6 faces) would need V^2 / 2 distances (100 GB for
+    a 1.3M-face sphere), so the pairwise maximum is then taken over the extreme vertices along
+    500 evenly spread directions: a lower bound within 0.5% of the true diameter (any
+    direction is within ~0.1 rad of a sampled one), in bounded memory.
+    """
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     try:
         vertices = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
@@ -408,6 +425,22 @@ def mesh_diameter(mesh: trimesh.Trimesh) -> float:
         pass
     from scipy.spatial.distance import pdist
 
+    if len(vertices) > exact_max_vertices:
+        n = 500  # Fibonacci sphere of directions
+        k = np.arange(n) + 0.5
+        z = 1.0 - 2.0 * k / n
+        phi = np.pi * (1.0 + 5.0**0.5) * k
+        r = np.sqrt(1.0 - z**2)
+        dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1).astype(np.float32)
+        v32 = (vertices - vertices.mean(axis=0)).astype(np.float32)  # (V, 3)
+        extreme = []
+        for s in range(0, len(v32), 16384):  # (n, 16384) float32 = 33 MB at a time
+            proj = dirs @ v32[s : s + 16384].T  # (n, c)
+            extreme += [s + proj.argmax(axis=1), s + proj.argmin(axis=1)]
+        # the chunk winners, then the vertices extreme over all chunks among them
+        cand = np.unique(np.concatenate(extreme))  # (<= 2 n chunks,)
+        proj = dirs @ v32[cand].T  # (n, C)
+        vertices = vertices[np.unique(np.concatenate([cand[proj.argmax(1)], cand[proj.argmin(1)]]))]
     return float(pdist(vertices).max()) if len(vertices) > 1 else 0.0
 
 
@@ -459,6 +492,12 @@ def convex_piece(vertices: np.ndarray, max_vertices: int = MAX_HULL_VERTICES) ->
     vertices = np.asarray(vertices, dtype=np.float64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 4:
         raise ValueError(f"collision part: expected (V>=4, 3) vertices, got {vertices.shape}")
+    sv = np.linalg.svd(vertices - vertices.mean(axis=0), compute_uv=False)  # (3,)
+    if sv[2] <= 1e-6 * sv[0]:
+        raise ValueError(
+            "collision part: expected vertices spanning a volume, got a flat (planar or "
+            f"collinear) set; singular values {sv}. Give collision_parts explicitly"
+        )
     hull = trimesh.convex.convex_hull(vertices).vertices
     if len(hull) > max_vertices:
         subset = hull[farthest_point_sampling(hull, max_vertices)]

@@ -55,6 +55,9 @@ def _check_keypoints(keypoints_ref: Tensor, keypoints_obj: Tensor) -> Tensor:
         raise ValueError(
             f"keypoints_obj: expected ({N}, 3) or ({B}, {N}, 3), got {tuple(keypoints_obj.shape)}"
         )
+    for name, x in (("keypoints_ref", keypoints_ref), ("keypoints_obj", keypoints_obj)):
+        if not bool(torch.isfinite(x).all()):  # else a LinAlgError deep inside torch's SVD
+            raise ValueError(f"{name}: expected finite values, got NaN or inf")
     return keypoints_obj.to(keypoints_ref.dtype)
 
 
