@@ -737,6 +737,13 @@ class TwoViewEstimator(nn.Module):
         geometry.check_intrinsics("K", K)
         if abs(np.linalg.det(K)) < 1e-12:
             raise ValueError(f"K: expected a non-singular matrix, got det(K) = {np.linalg.det(K)}")
+        h, w = ref.shape[:2]
+        if not (-0.5 <= K[0, 2] <= w - 0.5 and -0.5 <= K[1, 2] <= h - 0.5):
+            raise ValueError(
+                f"K: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {w}x{h} "
+                "images: K is probably for another resolution (rescale it with "
+                "geometry.scale_intrinsics)"
+            )
         T_query_ref = _as_array(T_query_ref, "T_query_ref").astype(np.float64)
         if T_query_ref.shape != (4, 4):
             raise ValueError(f"T_query_ref: expected shape (4, 4), got {T_query_ref.shape}")

@@ -431,3 +431,19 @@ def test_load_refuses_a_file_that_does_not_match_its_manifest(tmp_path):
         f.write(b"\0")
     with pytest.raises(ValueError, match="does not match"):
         TwoViewEstimator.load(path)
+
+
+def test_predict_refuses_intrinsics_for_another_resolution():
+    import trimesh
+
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.objects import ObjectModel
+
+    obj = ObjectModel.from_mesh(trimesh.creation.box((0.1, 0.06, 0.04)), name="box")
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), obj)
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    K_big = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])  # for 640x480
+    T = np.eye(4)
+    T[0, 3] = 0.1
+    with pytest.raises(ValueError, match="K: principal point"):
+        est.predict(rgb, rgb, K_big, T)
