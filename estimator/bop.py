@@ -413,6 +413,7 @@ def write_models(
             "size_x": round(float(hi[0] - lo[0]), 6),
             "size_y": round(float(hi[1] - lo[1]), 6),
             "size_z": round(float(hi[2] - lo[2]), 6),
+            "name": str(obj.name),  # not a BOP key (the toolkit ignores it): the object's name
         }
         if bool(obj.is_symmetric):
             syms = []

@@ -307,7 +307,8 @@ def _from_bop_cached(models_dir: str, obj_id: int) -> ObjectModel:
         raise FileNotFoundError(f"mesh file not found: {ply}")
     symmetries = bop_symmetries(info)
     diameter = float(info["diameter"]) * UNIT_SCALES["mm"] if "diameter" in info else None
-    name = LMO_NAMES.get(obj_id, f"obj_{obj_id:06d}")
+    # our writer stores the name (bop.write_models); real BOP folders have none: LM-O's names
+    name = str(info.get("name") or LMO_NAMES.get(obj_id, f"obj_{obj_id:06d}"))
     mesh = _load_mesh(ply)
     mesh.apply_scale(UNIT_SCALES["mm"])
     return ObjectModel.from_mesh(

@@ -282,3 +282,14 @@ def test_write_models_round_trip(tmp_path):
     back = ObjectModel.from_bop(tmp_path / "models", 4)
     np.testing.assert_allclose(back.mesh.bounds, box.bounds, atol=1e-9)
     assert back.is_symmetric and back.diameter == pytest.approx(obj.diameter)
+
+
+def test_write_models_keeps_the_object_name(tmp_path):
+    import trimesh
+
+    from estimator import bop
+    from estimator.objects import ObjectModel
+
+    obj = ObjectModel.from_mesh(trimesh.creation.box((0.1, 0.06, 0.04)), name="crate")
+    bop.write_models(tmp_path / "models", [obj], obj_ids=[8])  # id 8 is LM-O's driller
+    assert ObjectModel.from_bop(tmp_path / "models", 8).name == "crate"
