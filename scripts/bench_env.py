@@ -16,6 +16,7 @@ import argparse
 import functools
 import time
 from collections import defaultdict
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -26,18 +27,21 @@ import envs  # noqa: F401  (registers the ids)
 ENV_ID = "StereoPose/Tabletop-v0"
 
 
-def _estimator(kind: str, checkpoint: str | None):
+def _estimator(kind: str, checkpoint: Any):
+    """``"analytic"``, or the given ``TwoViewEstimator`` / checkpoint path / untrained fast."""
     if kind == "analytic":
         return "analytic"
     from envs.objects import builtin_object
     from estimator.model import EstimatorConfig, TwoViewEstimator
 
+    if isinstance(checkpoint, TwoViewEstimator):
+        return checkpoint
     if checkpoint:
         return TwoViewEstimator.load(checkpoint)
     return TwoViewEstimator(EstimatorConfig.preset("fast"), builtin_object("mug")).eval()
 
 
-def _make_env(kind: str, checkpoint: str | None, scene_reuse: int):
+def _make_env(kind: str, checkpoint: Any, scene_reuse: int):
     torch.set_num_threads(1)
     return gym.make(ENV_ID, estimator=_estimator(kind, checkpoint), scene_reuse=scene_reuse)
 
@@ -54,7 +58,26 @@ def _timed(fn, bucket: dict, key: str):
     return wrapper
 
 
-def bench_single(kind: str, steps: int, checkpoint: str | None, scene_reuse: int) -> None:
+class SingleEnvBench(NamedTuple):
+    """A single env's speed.
+
+    Attributes:
+        kind: ``"analytic"`` or ``"fast"``.
+        steps: steps timed (each after a reset: one-step episodes).
+        steps_per_s: env steps per second, resets included.
+        ms_per_step: milliseconds per step, reset included.
+        shares: ``{part: percent of the time}`` (scene reset, render, estimator, other).
+    """
+
+    kind: str
+    steps: int
+    steps_per_s: float
+    ms_per_step: float
+    shares: dict[str, float]
+
+
+def bench_single(kind: str, steps: int, checkpoint: Any, scene_reuse: int) -> SingleEnvBench:
+    """Time ``steps`` (reset + step) of one env; ``checkpoint``: a path, a model or None."""
     env = _make_env(kind, checkpoint, scene_reuse)
     u = env.unwrapped
     spent: dict[str, float] = defaultdict(float)
@@ -73,11 +96,19 @@ def bench_single(kind: str, steps: int, checkpoint: str | None, scene_reuse: int
         env.step(env.action_space.sample())
     total = time.perf_counter() - t0
     env.close()
-    shares = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in spent.items())
-    rest = 100 * (total - sum(spent.values())) / total
-    print(
-        f"{kind:>9} single env : {steps / total:7.1f} steps/s "
-        f"({1e3 * total / steps:.1f} ms/step; {shares}, other {rest:.0f}%)"
+    for name in ("predict", "encode_view"):  # un-wrap a caller's estimator instance
+        vars(u.estimator).pop(name, None)
+    shares = {k: 100 * v / total for k, v in spent.items()}
+    shares["other"] = 100 * (total - sum(spent.values())) / total
+    return SingleEnvBench(kind, steps, steps / total, 1e3 * total / steps, shares)
+
+
+def format_single(r: SingleEnvBench) -> str:
+    """One printed line for a ``SingleEnvBench``."""
+    shares = ", ".join(f"{k} {v:.0f}%" for k, v in r.shares.items())
+    return (
+        f"{r.kind:>9} single env : {r.steps_per_s:7.1f} steps/s "
+        f"({r.ms_per_step:.1f} ms/step; {shares})"
     )
 
 
@@ -114,7 +145,7 @@ def main() -> None:
     )
     kinds = [("analytic", args.steps)] + ([] if args.skip_fast else [("fast", args.fast_steps)])
     for kind, steps in kinds:
-        bench_single(kind, steps, args.checkpoint, args.scene_reuse)
+        print(format_single(bench_single(kind, steps, args.checkpoint, args.scene_reuse)))
         bench_subproc(kind, steps, args.checkpoint, args.scene_reuse)
     if not args.skip_fast and args.checkpoint is None:
         print("(fast: untrained weights; the timing does not depend on them)")

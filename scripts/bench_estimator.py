@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -54,10 +55,21 @@ def matmul_peak(n: int = 2048, reps: int = 10) -> float:
     return 2 * n**3 / dt / 1e9
 
 
-def make_model(preset: str, checkpoint: str | None) -> TwoViewEstimator:
+def make_model(
+    preset: str, checkpoint: str | None, object_model: ObjectModel | None = None
+) -> TwoViewEstimator:
+    """A saved model, or an untrained one (seed 0) for ``preset`` whose mask is never empty.
+
+    Args:
+        preset: ``EstimatorConfig.preset`` name (ignored with ``checkpoint``).
+        checkpoint: an exported ``TwoViewEstimator`` file, or None for untrained weights.
+        object_model: the untrained model's object (default: a 10 x 8 x 6 cm box).
+    """
     if checkpoint:
         return TwoViewEstimator.load(checkpoint)
-    obj = ObjectModel.from_mesh(trimesh.creation.box(extents=(0.1, 0.08, 0.06)), name="box")
+    obj = object_model
+    if obj is None:
+        obj = ObjectModel.from_mesh(trimesh.creation.box(extents=(0.1, 0.08, 0.06)), name="box")
     torch.manual_seed(0)
     model = TwoViewEstimator(EstimatorConfig.preset(preset), obj).eval()
     with torch.no_grad():
@@ -126,6 +138,45 @@ def flops_of(model: TwoViewEstimator, ref, query, K, T, vols) -> tuple[int, int,
     return int(total), int(heads), int(sum(useful.get_flop_counts()["Global"].values()))
 
 
+class PredictBench(NamedTuple):
+    """Latency and FLOPs of one ``predict``.
+
+    Attributes:
+        predict_s: median wall (or CPU, ``--cpu-time``) seconds of one ``predict`` call.
+        flops: useful FLOPs of one predict (3D heads counted on the batch-1 volumes).
+        heads_flops: useful FLOPs of the 3D keypoint heads.
+        heads_flops_executed: FLOPs the 3D heads executed (a duplicated batch counts twice).
+    """
+
+    predict_s: float
+    flops: int
+    heads_flops: int
+    heads_flops_executed: int
+
+
+def bench_predict(
+    model: TwoViewEstimator, ref, query, K, T, reps: int, warmup: int = 2
+) -> tuple[PredictBench, list[torch.Tensor]]:
+    """Time ``model.predict(ref, query, K, T)`` and count its FLOPs.
+
+    Args:
+        model: the estimator (eval mode).
+        ref: (H, W, 3) uint8 reference image.
+        query: (H, W, 3) uint8 query image.
+        K: (3, 3) intrinsics of the images.
+        T: (4, 4) ``T_query_ref``, metres.
+        reps: timed calls (the median is reported).
+        warmup: untimed calls first.
+
+    Returns:
+        (the measurements, the coarse [and fine] volumes, for :func:`heads_time`).
+    """
+    t_pred = median_time(lambda: model.predict(ref, query, K, T), reps, warmup=warmup)
+    vols = head_volumes(model, ref, query, K, T)
+    total, heads, useful = flops_of(model, ref, query, K, T, vols)
+    return PredictBench(t_pred, total - heads + useful, useful, heads), vols
+
+
 def train_step_time(model: TwoViewEstimator, batch: int, reps: int) -> float:
     cfg = model.config
     W, H = cfg.image_width, cfg.image_height
@@ -188,14 +239,13 @@ def main() -> None:
         cfg = model.config
         ref, query, K, T = inputs(cfg, rng)
         reps = args.paper_reps if preset == "paper" else args.reps
-        t_pred = median_time(lambda: model.predict(ref, query, K, T), reps, warmup=2)  # noqa: B023
-        vols = head_volumes(model, ref, query, K, T)
-        total, heads, useful = flops_of(model, ref, query, K, T, vols)
+        bench, vols = bench_predict(model, ref, query, K, T, reps)
+        t_pred, useful_total = bench.predict_s, bench.flops
+        useful, heads = bench.heads_flops, bench.heads_flops_executed
         t_heads = heads_time(model, vols, reps)
         fine = "x".join(map(str, model.fine_shape)) if cfg.use_fine else "-"
         pair = lambda a, b: f"{a:.1f} / {b:.1f}"  # noqa: E731
         pct = lambda a, b: f"{100 * a / peak:.0f}% / {100 * b / peak:.0f}%"  # noqa: E731
-        useful_total = total - heads + useful
         print(
             f"{preset:<7} {cfg.image_width:>4}x{cfg.image_height:<3} "
             f"{'x'.join(map(str, cfg.coarse_shape)):>9} {fine:>9} {reps:>4} "
