@@ -1,0 +1,56 @@
+"""README's commands and examples run, so they cannot rot."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text()
+
+
+def _python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README, flags=re.S)
+
+
+def test_readme_has_exactly_the_two_setup_commands_and_ci_runs_the_test_one():
+    setup = re.search(r"## Two commands\n+```bash\n(.*?)```", README, flags=re.S)
+    assert setup is not None, "README: the '## Two commands' block is missing"
+    commands = [line.split("#")[0].strip() for line in setup.group(1).splitlines()]
+    assert [c for c in commands if c] == ["make demo", "make test"]
+    makefile = (REPO / "Makefile").read_text()
+    for target in ("demo", "test"):
+        assert re.search(rf"^{target}: venv$", makefile, flags=re.M), target
+    ci = [ln for ln in (REPO / ".ci" / "run").read_text().splitlines() if ln and ln[0] != "#"]
+    assert ci[-1] == "make test"
+
+
+def test_readme_examples_run(tmp_path):
+    blocks = _python_blocks()
+    assert len(blocks) >= 4
+    if not (REPO / "checkpoints" / "estimator-mug.pt").is_file():
+        pytest.skip("shipped checkpoints missing")
+    work = tmp_path / "work"
+    work.mkdir()
+    for name in ("checkpoints", "configs"):
+        (work / name).symlink_to(REPO / name)
+    (tmp_path / "shared").symlink_to(REPO.parent / "shared")  # "../shared" from the cwd
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    env["OMP_NUM_THREADS"] = "1"
+    for i, code in enumerate(blocks):
+        if "../shared/data/lmo" in code and not (REPO.parent / "shared" / "data" / "lmo").is_dir():
+            code = code[: code.index("lmo = ")]  # the LM-O sample is optional
+        proc = subprocess.run(
+            [sys.executable, "-c", "import torch; torch.set_num_threads(1)\n" + code],
+            cwd=work,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0, f"README example {i + 1} failed:\n{proc.stderr[-3000:]}"
