@@ -16,9 +16,8 @@ val_max_pairs: 32
 models_dir: ""          # data/mug/models
 obj_id: 8
 preset: fast
-# coarse grid 16^3 at 3 cm (a 0.48 m cube) instead of the preset's 24^3 at 2.5 cm: 3.4x fewer
-# coarse cells, which makes a CPU training step affordable; prior_depth = the training pairs'
-# mean object depth.
+# the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); these are its grid fields,
+# spelled out; prior_depth = the training pairs' mean object depth.
 estimator: {coarse_shape: [16, 16, 16], coarse_spacing: 0.03}
 steps: 4000
 batch_size: 4

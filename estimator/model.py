@@ -69,9 +69,9 @@ class EstimatorConfig:
     full_channels: int = 16
     """C_f, channels of the full-resolution features sampled into the volume."""
 
-    coarse_shape: tuple[int, int, int] = (24, 24, 24)
+    coarse_shape: tuple[int, int, int] = (16, 16, 16)
     """(D, H, W) cells of the coarse grid (along the reference camera's z, y, x)."""
-    coarse_spacing: float = 0.025
+    coarse_spacing: float = 0.03
     """Coarse cell edge, metres (the grid spans ``coarse_shape * coarse_spacing``)."""
     use_fine: bool = True
     """Run the fine level; False gives the coarse-only ablation."""
@@ -146,7 +146,9 @@ class EstimatorConfig:
         Args:
             name: "paper" (640x480, ResNet-18 width, coarse 1 cm over a 0.6 m cube = 60^3,
                 fine 0.5 cm over ``1.5 * diameter``), "fast" (sized for a 2-core CPU: 160x120,
-                coarse 24^3 at 2.5 cm, fine 16^3 over ``1.5 * diameter``, 16-channel features)
+                coarse 16^3 at 3 cm (a 0.48 m cube: 3.4x fewer cells than 24^3 at 2.5 cm, so a
+                training step is affordable on the CPU), fine 16^3 over ``1.5 * diameter``,
+                16-channel features)
                 or "tiny" (64x48, 8^3 grids; for tests).
             **overrides: fields to replace.
 

@@ -151,7 +151,8 @@ def test_presets():
     shape, spacing = paper.fine_grid(0.2)
     assert spacing == 0.005 and shape == (60, 60, 60)  # 1.5 * 0.2 m / 0.5 cm
     fast = EstimatorConfig.preset("fast")
-    assert math.isclose(fast.coarse_shape[0] * fast.coarse_spacing, 0.6)
+    assert fast.coarse_shape == (16, 16, 16)
+    assert math.isclose(fast.coarse_shape[0] * fast.coarse_spacing, 0.48)  # 3 cm cells
     shape, spacing = fast.fine_grid(0.1)
     assert shape == (16, 16, 16) and math.isclose(spacing, 1.5 * 0.1 / 16)
     assert EstimatorConfig.preset("fast", use_fine=False).use_fine is False
