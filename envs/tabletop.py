@@ -129,7 +129,7 @@ from estimator.geometry import (
     transform_points,
 )
 from estimator.objects import ObjectModel
-from estimator.types import Estimate, View
+from estimator.types import Estimate, View, same_object
 
 TWO_VIEW_KIND = "two-view"
 MIN_BASELINE_M = 1e-3
@@ -185,13 +185,7 @@ def resolve_object(obj: str | Path | ObjectModel, units: str = "m") -> ObjectMod
 
 
 def _check_same_object(est_obj: Any, obj: ObjectModel) -> None:
-    kp = np.asarray(est_obj.keypoints, np.float64)
-    ok = (
-        kp.shape == obj.keypoints.shape
-        and np.allclose(kp, obj.keypoints, atol=1e-6)
-        and abs(float(est_obj.diameter) - obj.diameter) < 1e-6
-    )
-    if not ok:
+    if not same_object(est_obj, obj):
         raise ValueError(
             f"estimator: made for object {getattr(est_obj, 'name', '?')!r} (diameter "
             f"{float(est_obj.diameter):.4f} m), but the env's object is {obj.name!r} "

@@ -37,7 +37,7 @@ from torch import nn
 
 from estimator import geometry, keypoints, manifest, solver, volume
 from estimator.features import FeatureNet, ViewFeatures, normalize_rgb
-from estimator.types import Estimate
+from estimator.types import Estimate, same_object
 
 CHECKPOINT_FORMAT = "stereopose.estimator/1"
 
@@ -899,13 +899,7 @@ class TwoViewEstimator(nn.Module):
         if object_model is None:
             object_model = stored
         else:
-            kp = np.asarray(object_model.keypoints, dtype=np.float64)
-            same = (
-                kp.shape == stored.keypoints.shape
-                and np.allclose(kp, stored.keypoints, atol=1e-6)
-                and abs(float(object_model.diameter) - stored.diameter) < 1e-6
-            )
-            if not same:
+            if not same_object(object_model, stored):
                 raise ValueError(
                     f"object_model: checkpoint is for object {stored.name!r} "
                     f"(obj_id {stored.obj_id}, diameter {stored.diameter:.4f} m), got "

@@ -79,7 +79,7 @@ class Pair:
 
     @classmethod
     def from_views(cls, ref: View, query: View, obj_id: int = 0) -> Pair:
-        """Pair two views through their world poses (``T_query_ref = T_query_world T_world_ref``)."""
+        """Pair two views by their world poses: ``T_query_ref = T_query_world @ T_world_ref``."""
         T_query_ref = query.T_cam_world @ invert_transform(ref.T_cam_world)
         return cls(ref, query, T_query_ref, ref.T_cam_obj, obj_id)
 
@@ -106,3 +106,18 @@ class Estimate(NamedTuple):
     keypoint_spread: np.ndarray
     confidence: float
     found: bool
+
+
+def same_object(a: object, b: object, atol: float = 1e-6) -> bool:
+    """Whether two object records (``ObjectModel``, a checkpoint's stored object) agree.
+
+    Compares the keypoints (metres, object frame) and the diameter, which is what a trained
+    estimator depends on.
+    """
+    kp_a = np.asarray(a.keypoints, dtype=np.float64)
+    kp_b = np.asarray(b.keypoints, dtype=np.float64)
+    return (
+        kp_a.shape == kp_b.shape
+        and bool(np.allclose(kp_a, kp_b, atol=atol))
+        and abs(float(a.diameter) - float(b.diameter)) < atol
+    )

@@ -48,11 +48,15 @@ def _best_fixed_name(manifest: Path, default: str = "up-20cm") -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--checkpoints", type=Path, default=REPO / "checkpoints")
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--out", type=Path, default=REPO / "demo.png")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest on a shared 2-core CPU)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (1 is fastest on a shared 2-core CPU)"
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes: expected >= 1, got {args.episodes}")
@@ -106,14 +110,20 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * len(header))
     for name, vals in totals.items():
         s, a, t = (np.array(x, float) for x in zip(*vals, strict=True))
-        print(f"{name:<10} success {s.mean():.2f}  median ADD(-S) {1000 * np.median(a):.1f} mm  mean travel {t.mean():.3f} m")
+        print(
+            f"{name:<10} success {s.mean():.2f}  median ADD(-S) {1000 * np.median(a):.1f} mm  "
+            f"mean travel {t.mean():.3f} m"
+        )
     print(f"{2 * args.episodes} episodes in {time.perf_counter() - t_start:.1f} s")
 
     picture = np.concatenate(rows, axis=0)
     tmp = args.out.with_name(f".{args.out.name}.tmp.png")
     cv2.imwrite(str(tmp), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
     tmp.replace(args.out)
-    print(f"wrote {args.out}: reference | PPO's query view | estimated model points, one row per episode")
+    print(
+        f"wrote {args.out}: reference | PPO's query view | estimated model points, "
+        "one row per episode"
+    )
     return 0
 
 

@@ -418,10 +418,11 @@ def test_symmetric_object_loss_is_the_same_for_every_equivalent_truth():
 
 
 def test_load_refuses_a_file_that_does_not_match_its_manifest(tmp_path):
+    import trimesh
+
     from estimator import manifest
     from estimator.model import EstimatorConfig, TwoViewEstimator
     from estimator.objects import ObjectModel
-    import trimesh
 
     obj = ObjectModel.from_mesh(trimesh.creation.box((0.1, 0.06, 0.04)), name="box")
     path = tmp_path / "est.pt"

@@ -1,0 +1,68 @@
+"""Copy a trained model into ``checkpoints/`` and record its hash and provenance.
+
+    python scripts/ship.py runs/estimator-fast-mug-4k/estimator.pt checkpoints/estimator-mug.pt \
+        --command "python scripts/train_estimator.py --config configs/estimator_fast.yaml" \
+        --config configs/estimator_fast.yaml --seed 0 --wall-time-s 2400
+
+The copy is atomic, and ``checkpoints/manifest.json`` gets the file's SHA-256, size, the
+command, config, seed, wall time and machine; ``TwoViewEstimator.load`` and the demo refuse a
+shipped file whose hash no longer matches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from estimator import manifest  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("source", type=Path)
+    p.add_argument("dest", type=Path)
+    p.add_argument("--command", required=True, help="the command that produced the file")
+    p.add_argument("--config", default=None, help="its config file")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--wall-time-s", type=float, default=None)
+    p.add_argument("--note", action="append", default=[], help="key=value facts (repeatable)")
+    args = p.parse_args(argv)
+    if not args.source.is_file():
+        p.error(f"source: no file at {args.source}")
+    extra = {}
+    for item in args.note:
+        key, sep, value = item.partition("=")
+        if not sep:
+            p.error(f"--note: expected key=value, got {item!r}")
+        extra[key] = value
+    args.dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=args.dest.parent, prefix=f".{args.dest.name}.", suffix=".tmp")
+    os.close(fd)
+    shutil.copyfile(args.source, tmp)
+    os.replace(tmp, args.dest)
+    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.platform()}"
+    entry = manifest.record(
+        args.dest,
+        command=args.command,
+        config=args.config,
+        seed=args.seed,
+        wall_time_s=args.wall_time_s,
+        machine=machine,
+        source=str(args.source),
+        **extra,
+    )
+    print(f"{args.dest}: sha256 {entry['sha256'][:16]}..., {entry['bytes'] / 1e6:.1f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
