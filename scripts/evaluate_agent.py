@@ -14,12 +14,21 @@ with the oracle, ``add_vs_displacement.png`` (the oracle's sweep over the K cand
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
 from pathlib import Path
 
 import numpy as np
 
-from agents.evaluate import EVAL_SEED_OFFSET, evaluate, format_table, to_json_dict, write_json
+from agents.evaluate import (
+    EVAL_SEED_OFFSET,
+    Evaluation,
+    evaluate,
+    format_table,
+    summarize,
+    to_json_dict,
+    write_json,
+)
 from agents.make_env import make_env
 from agents.plots import plot_add_vs_displacement, plot_displacements, plot_learning_curve
 from agents.policies import (
@@ -32,6 +41,75 @@ from agents.policies import (
 )
 
 ALL = ("ppo", "fixed", "random", "heuristic", "oracle")
+
+
+def _oracle_candidates(args: argparse.Namespace, env_kwargs: dict) -> np.ndarray:
+    candidates = discrete_candidates(env_kwargs)
+    if args.oracle_back:
+        candidates = with_depth_offsets(candidates, [float(v) for v in args.oracle_back.split(",")])
+    return candidates
+
+
+def _policy_names(wanted: list[str], max_baseline: float) -> list[str]:
+    names = []
+    for w in ALL:
+        if w in wanted:
+            names += list(fixed_policies(max_baseline)) if w == "fixed" else [w]
+    return names
+
+
+def _split(names: list[str], workers: int, n_oracle: int) -> list[list[str]]:
+    """Policies into ``workers`` groups of about equal cost (the oracle costs K moves)."""
+    groups: list[list[str]] = [[] for _ in range(max(1, workers))]
+    load = [0.0] * len(groups)
+    for n in sorted(names, key=lambda n: -(n_oracle if n == "oracle" else 1)):
+        i = int(np.argmin(load))
+        groups[i].append(n)
+        load[i] += n_oracle / 2 if n == "oracle" else 1  # a candidate skips the reset
+    return [g for g in groups if g]
+
+
+class _OracleHistory:
+    def __init__(self, history: list, candidates_m: np.ndarray) -> None:
+        self.history, self.candidates_m = history, candidates_m
+
+
+def _run_group(names: list[str], a: dict, env_kwargs: dict) -> tuple[dict, list]:
+    """Evaluate the named policies in this process; (records by name, oracle history)."""
+    import torch
+
+    torch.set_num_threads(1)
+    args = argparse.Namespace(**a)
+    env = make_env("StereoPose/Tabletop-v0", seed=args.seed_offset, **env_kwargs)()
+    max_baseline = float(env.unwrapped.max_baseline)
+    fixed = fixed_policies(max_baseline)
+    policies: dict = {}
+    oracle = None
+    for n in names:
+        if n == "ppo":
+            from stable_baselines3 import PPO
+
+            policies[n] = PPO.load(args.model, device="cpu")
+        elif n in fixed:
+            policies[n] = fixed[n]
+        elif n == "random":
+            policies[n] = RandomPolicy(seed=0)
+        elif n == "heuristic":
+            policies[n] = HeuristicPolicy.from_object(
+                env.unwrapped.object_model, max_baseline=max_baseline
+            )
+        elif n == "oracle":
+            oracle = OraclePolicy(
+                _oracle_candidates(args, env_kwargs), env_kwargs, criterion=args.oracle_criterion
+            )
+            policies[n] = oracle
+    try:
+        ev = evaluate(policies, n_episodes=args.n_episodes, seed_offset=args.seed_offset, env=env)
+    finally:
+        env.close()
+        if oracle is not None:
+            oracle.close()
+    return ev.records, (oracle.history if oracle is not None else [])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -50,49 +128,39 @@ def main(argv: list[str] | None = None) -> None:
         help="extra z offsets (m) for the oracle's candidates, e.g. '-0.15,-0.3' (moving back)",
     )
     p.add_argument("--out-dir", default="runs/agent-eval")
+    p.add_argument(
+        "--workers", type=int, default=1, help="processes sharing the policies (same episodes)"
+    )
     args = p.parse_args(argv)
-
+    if args.workers < 1:
+        p.error(f"--workers: expected >= 1, got {args.workers}")
     wanted = [w.strip() for w in args.policies.split(",") if w.strip()]
     unknown = sorted(set(wanted) - set(ALL))
     if unknown:
         p.error(f"--policies: unknown {unknown}; expected a subset of {list(ALL)}")
     env_kwargs = {"object": args.object, "estimator": args.estimator}
-    env = make_env("StereoPose/Tabletop-v0", seed=args.seed_offset, **env_kwargs)()
-    max_baseline = float(env.unwrapped.max_baseline)
-    diameter = float(env.unwrapped.object_model.diameter)
-    policies: dict = {}
-    if "ppo" in wanted:
-        if args.model is None:
-            p.error("--model: needed for the 'ppo' policy (or leave 'ppo' out of --policies)")
-        from stable_baselines3 import PPO
-
-        policies["ppo"] = PPO.load(args.model, device="cpu")
-    if "fixed" in wanted:
-        policies.update(fixed_policies(max_baseline))
-    if "random" in wanted:
-        policies["random"] = RandomPolicy(seed=0)
-    if "heuristic" in wanted:
-        policies["heuristic"] = HeuristicPolicy.from_object(
-            env.unwrapped.object_model, max_baseline=max_baseline
-        )
-    oracle = None
-    if "oracle" in wanted:
-        candidates = discrete_candidates(env_kwargs)
-        if args.oracle_back:
-            z = [float(v) for v in args.oracle_back.split(",")]
-            candidates = with_depth_offsets(candidates, z)
-        oracle = OraclePolicy(candidates, env_kwargs, criterion=args.oracle_criterion)
-        policies["oracle"] = oracle
+    probe = make_env("StereoPose/Tabletop-v0", seed=args.seed_offset, **env_kwargs)()
+    max_baseline = float(probe.unwrapped.max_baseline)
+    diameter = float(probe.unwrapped.object_model.diameter)
+    probe.close()
+    names = _policy_names(wanted, max_baseline)
+    if "ppo" in wanted and args.model is None:
+        p.error("--model: needed for the 'ppo' policy (or leave 'ppo' out of --policies)")
 
     start = time.perf_counter()
-    try:
-        ev = evaluate(policies, n_episodes=args.n_episodes, seed_offset=args.seed_offset, env=env)
-    finally:
-        env.close()
-        if oracle is not None:
-            oracle.close()
+    groups = _split(names, args.workers, n_oracle=len(_oracle_candidates(args, env_kwargs)))
+    jobs = [(g, vars(args), env_kwargs) for g in groups]
+    if len(jobs) == 1:
+        results = [_run_group(*jobs[0])]
+    else:  # forkserver: a forked child would inherit the parent's EGL context
+        ctx = multiprocessing.get_context("forkserver")
+        with ctx.Pool(len(jobs)) as pool:
+            results = pool.starmap(_run_group, jobs)
+    records = {k: v for res, _ in results for k, v in res.items()}
+    history = next((h for _, h in results if h), [])
+    ev = Evaluation([summarize(n, records[n]) for n in names], {n: records[n] for n in names})
     elapsed = time.perf_counter() - start
-
+    oracle = _OracleHistory(history, _oracle_candidates(args, env_kwargs)) if history else None
     out = Path(args.out_dir)
     meta = {
         "env_id": "StereoPose/Tabletop-v0",
@@ -126,7 +194,7 @@ def main(argv: list[str] | None = None) -> None:
         if key in meta:
             print(f"{key}: {meta[key]}")
     print(
-        f"{args.n_episodes} episodes x {len(policies)} policies in {elapsed:.1f} s -> {json_path}"
+        f"{args.n_episodes} episodes x {len(names)} policies in {elapsed:.1f} s -> {json_path}"
     )
 
     shown = {k: v for k, v in ev.records.items() if k in ("ppo", "random", "heuristic", "oracle")}

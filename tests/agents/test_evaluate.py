@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -96,3 +97,22 @@ def test_read_monitor_csvs_and_learning_curve(tmp_path):
     np.testing.assert_allclose(data["timesteps"], [1, 2, 3, 4])
     png = plot_learning_curve(tmp_path, tmp_path / "curve.png", window=2, reference_lines={"a": 0})
     assert png.stat().st_size > 1000
+
+
+def test_evaluate_agent_workers_give_the_same_table(tmp_path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "evaluate_agent.py"
+    out = {}
+    for workers in (1, 2):
+        d = tmp_path / f"w{workers}"
+        args = ["--n-episodes", "2", "--policies", "random,heuristic,oracle"]
+        args += ["--workers", str(workers), "--out-dir", str(d)]
+        proc = subprocess.run(
+            [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300
+        )
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        out[workers] = json.loads((d / "evaluation.json").read_text())["summaries"]
+    assert [s["policy"] for s in out[1]] == ["random", "heuristic", "oracle"]
+    assert out[1] == out[2]
