@@ -9,7 +9,7 @@ StereoPose/Tabletop-v0:
     object: mug
     estimator: checkpoints/estimator-mug.pt   # the shipped fast estimator
   n_envs: 2                  # SubprocVecEnv workers (2-core machine)
-  n_timesteps: 12000
+  n_timesteps: 24000          # trained as 12000 + 12000 (--resume); see README
   seed: 0
   policy: MultiInputPolicy   # NatureCNN on the 64x64 "ref"/"query" crops + MLP on "state"
   learning_rate: 3.0e-4
