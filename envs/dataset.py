@@ -297,6 +297,23 @@ def _write_camera_json(root: Path, config: SceneConfig, K: np.ndarray) -> None:
     bop._atomic_write_json(path, cam)
 
 
+def _write_render_info(split_dir: Path, info: dict) -> None:
+    """Record the split's seeds and settings (``render_info.json``); a resume must match."""
+    path = split_dir / bop.RENDER_INFO
+    info = json.loads(json.dumps(info))  # tuples -> lists, as read back
+    if path.is_file():
+        old = json.loads(path.read_text())
+        if old.get("base_seed") != info["base_seed"]:
+            raise ValueError(
+                f"seed: {split_dir} was rendered with base seed {old.get('base_seed')}, got "
+                f"{info['base_seed']} (resuming would mix seeds; use another folder)"
+            )
+        info["num_scenes"] = max(int(old.get("num_scenes", 0)), info["num_scenes"])
+        if old == info:
+            return  # a resume that changes nothing leaves the file alone
+    bop._atomic_write_json(path, info)
+
+
 def _split_statistics(split_dir: Path, num_scenes: int) -> tuple[list[float], list[float]]:
     baselines: list[float] = []
     visib: list[float] = []
@@ -361,6 +378,20 @@ def render_dataset(
         )
     ensure_writable_dir(split_dir, "out_dir")  # a clear error before anything is rendered
     obj, obj_id = load_target(object_name)
+    _write_render_info(
+        split_dir,
+        {
+            "base_seed": base_seed,
+            "scene_seed": "base_seed + scene_id",
+            "object": object_name,
+            "obj_id": obj_id,
+            "num_scenes": num_scenes,
+            "views_per_scene": views_per_scene,
+            "occluded": bool(occluded),
+            "scene_config": dataclasses.asdict(scene_config),
+            "trajectory": dataclasses.asdict(trajectory),
+        },
+    )
     todo = [i for i in range(num_scenes) if not bop.is_scene_complete(split_dir, i)]
     scene = None
     t0 = time.perf_counter()

@@ -106,7 +106,6 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from scipy.spatial import cKDTree
 
 from envs.analytic import (
     ESTIMATOR_KIND as ANALYTIC_KIND,
@@ -331,7 +330,7 @@ class TabletopEnv(gym.Env):
         )
         self.action_space = self._make_action_space()
         self._points_draw = np.asarray(self.object_model.points)[::3]
-        self._points_tree = cKDTree(np.asarray(self.object_model.points, np.float64))
+        self._scorer = metrics.PoseScorer.for_object(self.object_model)  # all mesh vertices
         self._ref: View | None = None
         self._result: _Result | None = None
         self._done = True
@@ -565,23 +564,12 @@ class TabletopEnv(gym.Env):
                 ref_features=self._ref_features,
             )
         T_gt = ref.T_cam_obj
-        pts = self.object_model.points
-        add = metrics.add(est.T_ref_obj, T_gt, pts)
-        add_s = self._add_s(est.T_ref_obj, T_gt)
+        add = self._scorer.add(est.T_ref_obj, T_gt)
+        add_s = self._scorer.add_s(est.T_ref_obj, T_gt)
         err = add_s if self.object_model.is_symmetric else add
-        ok = bool(metrics.add_success(err, self.object_model.diameter, self.success_threshold))
+        ok = bool(self._scorer.success(err, self.success_threshold))
         self._query_crop = self._crop(query.rgb, T_query_ref)
         return _Result(query, est, disp_used, T_query_ref, baseline, travel, add, add_s, err, ok)
-
-    def _add_s(self, T_est: np.ndarray, T_gt: np.ndarray) -> float:
-        """``metrics.add_s`` with the model points' KD-tree built once.
-
-        Distances are invariant under rigid motions, so the estimated points are mapped into
-        the ground-truth object frame and queried against the object-frame tree.
-        """
-        pts = transform_points(invert_transform(T_gt) @ T_est, self.object_model.points)
-        dist, _ = self._points_tree.query(pts, k=1)  # (M,)
-        return float(np.mean(dist))
 
     def _placeholder(self) -> Estimate:
         n = self.object_model.keypoints.shape[0]

@@ -50,7 +50,9 @@ if TYPE_CHECKING:
     from estimator.objects import ObjectModel
 
 __all__ = [
+    "RENDER_INFO",
     "BopFormatError",
+    "bop_dataset_name",
     "clear_scene",
     "ResultRow",
     "ViewMeta",
@@ -59,10 +61,12 @@ __all__ = [
     "is_scene_complete",
     "list_scene_dirs",
     "load_view",
+    "per_image_times",
     "read_results_csv",
     "read_scene",
     "read_scene_meta",
     "relative_pose_from_objects",
+    "results_filename",
     "write_models",
     "write_results_csv",
     "write_scene",
@@ -716,10 +720,86 @@ def relative_pose_from_objects(view_a: View, view_b: View) -> np.ndarray:
 # ----------------------------------------------------------------------------- results CSV
 
 
+RENDER_INFO = "render_info.json"
+"""File in a rendered split folder recording how it was rendered (seeds, settings)."""
+
+
+def results_filename(method: str, dataset: str, split: str) -> str:
+    """BOP results file name ``{method}_{dataset}-{split}.csv`` that the toolkit parses.
+
+    The BOP toolkit splits the name at ``_`` (method, then the rest) and the rest at ``-``
+    (dataset, split, optional split type), so a method or dataset name must hold neither
+    character. A split folder ``test_occluded`` is BOP split ``test`` with split type
+    ``occluded`` and is written ``test-occluded`` (the toolkit reads it back as the folder
+    ``test_occluded``).
+
+    Args:
+        method: method name, letters and digits only (e.g. ``ours``, ``latefusionsvd``).
+        dataset: dataset name without ``_`` or ``-`` (e.g. ``lmo``, ``mug``).
+        split: split folder name, ``test`` or ``{split}_{type}`` (e.g. ``test_occluded``).
+
+    Returns:
+        The file name.
+
+    Example:
+        >>> results_filename("ours", "lmo", "test_occluded")
+        'ours_lmo-test-occluded.csv'
+    """
+    for name, value in (("method", method), ("dataset", dataset)):
+        if not value or not value.isalnum():
+            raise ValueError(
+                f"{name}: expected letters and digits only (BOP splits file names at '_' and "
+                f"'-'), got {value!r}"
+            )
+    parts = split.split("_")
+    if not split or len(parts) > 2 or not all(p.isalnum() for p in parts):
+        raise ValueError(
+            f"split: expected 'split' or 'split_type' (letters and digits), got {split!r}"
+        )
+    return f"{method}_{dataset}-{'-'.join(parts)}.csv"
+
+
+def bop_dataset_name(root: Path | str) -> str:
+    """A BOP-parsable dataset name for a dataset root: its folder name without ``-``/``_``.
+
+    Example:
+        >>> bop_dataset_name("data/lmo-ape")
+        'lmoape'
+    """
+    name = "".join(c for c in Path(root).name if c.isalnum())
+    if not name:
+        raise ValueError(f"root: cannot derive a dataset name from {str(root)!r}")
+    return name
+
+
+def per_image_times(rows: Iterable[ResultRow]) -> list[ResultRow]:
+    """Rows with ``time_s`` replaced by the total time of their image (as BOP requires).
+
+    BOP wants one time per image: the time to estimate the poses of all objects in it. Rows
+    of one ``(scene_id, im_id)`` get the sum of their ``time_s``; a negative (unknown) time
+    makes the image's time -1.
+
+    Args:
+        rows: estimates, each timed on its own.
+
+    Returns:
+        The rows in the same order, with per-image times.
+    """
+    rows = list(rows)
+    total: dict[tuple[int, int], float] = {}
+    for r in rows:
+        key = (int(r.scene_id), int(r.im_id))
+        t = float(r.time_s)
+        total[key] = -1.0 if t < 0 or total.get(key, 0.0) < 0 else total.get(key, 0.0) + t
+    return [r._replace(time_s=total[(int(r.scene_id), int(r.im_id))]) for r in rows]
+
+
 def write_results_csv(path: Path | str, rows: Iterable[ResultRow]) -> int:
     """Write pose estimates as a BOP results CSV (``scene_id,im_id,obj_id,score,R,t,time``).
 
-    ``R`` is written row-wise, space separated; ``t`` in millimetres, space separated.
+    ``R`` is written row-wise, space separated; ``t`` in millimetres, space separated; one
+    time per image (pass rows through :func:`per_image_times` first), which is what the
+    toolkit's ``check_bop_results`` checks. Name the file with :func:`results_filename`.
 
     Args:
         path: output file (written atomically).
@@ -727,8 +807,12 @@ def write_results_csv(path: Path | str, rows: Iterable[ResultRow]) -> int:
 
     Returns:
         The number of rows written.
+
+    Raises:
+        ValueError: on a non-finite pose or two times for one image.
     """
     lines = ["scene_id,im_id,obj_id,score,R,t,time"]
+    times: dict[tuple[int, int], float] = {}
     for k, r in enumerate(rows):
         R = np.asarray(r.R, np.float64)
         t = np.asarray(r.t, np.float64)
@@ -736,6 +820,13 @@ def write_results_csv(path: Path | str, rows: Iterable[ResultRow]) -> int:
             raise ValueError(f"rows[{k}].R: expected finite (3, 3), got shape {R.shape}")
         if t.shape != (3,) or not np.all(np.isfinite(t)):
             raise ValueError(f"rows[{k}].t: expected finite (3,) metres, got shape {t.shape}")
+        key = (int(r.scene_id), int(r.im_id))
+        t_im = times.setdefault(key, float(r.time_s))
+        if abs(t_im - float(r.time_s)) > 1e-3:  # the toolkit's tolerance
+            raise ValueError(
+                f"rows[{k}].time_s: expected one time per image (BOP), got {r.time_s} and "
+                f"{t_im} for scene {key[0]} image {key[1]} (use per_image_times)"
+            )
         R_s = " ".join(f"{x:.9g}" for x in R.reshape(-1))
         t_s = " ".join(f"{x:.9g}" for x in t * 1000.0)
         lines.append(

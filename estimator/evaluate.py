@@ -124,6 +124,7 @@ class PairResult(NamedTuple):
     """One method on one pair.
 
     Attributes:
+        dataset: the dataset root's folder name (``mug``, ``lmo-ape``, ...).
         split: split folder name (``test``, ``test_occluded``, ...).
         method: method name.
         obj_id: BOP object id.
@@ -131,7 +132,8 @@ class PairResult(NamedTuple):
         scene_id: BOP scene id.
         im_id: reference image id.
         im_id_query: query image id.
-        add: ADD(-S) error, metres (ADD-S for symmetric objects); inf when not found.
+        add: ADD(-S) error, metres (ADD-S for symmetric objects, BOP ``add``/``adi`` on all
+            mesh vertices); inf when not found.
         success: ``add < k * diameter``.
         keypoint_error: mean 3D keypoint L2 error in the reference camera, metres (inf if not
             found).
@@ -143,6 +145,7 @@ class PairResult(NamedTuple):
         T_ref_obj: (4, 4) estimated pose as nested lists (identity-like placeholder if not found).
     """
 
+    dataset: str
     split: str
     method: str
     obj_id: int
@@ -290,6 +293,29 @@ def load_estimator(path: str | Path, models_dir: str | Path | None = None) -> Tw
     return TwoViewEstimator.load(path)
 
 
+def bop_method_name(method: str) -> str:
+    """A method's name in BOP results files: without underscores (``late_fusion_svd`` ->
+    ``latefusionsvd``), since the toolkit splits file names at ``_``.
+    """
+    return method.replace("_", "")
+
+
+def read_render_info(split_dir: str | Path) -> dict[str, Any] | None:
+    """How a rendered split was made (``render_info.json``: base seed, scene seeds, settings).
+
+    Returns:
+        The recorded dict, or None for a split without the file (real data, or rendered
+        before the file was written).
+    """
+    p = Path(split_dir) / bop.RENDER_INFO
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise bop.BopFormatError(f"{p}: corrupt JSON ({e})") from e
+
+
 def dataset_obj_ids(split_dir: str | Path) -> set[int]:
     """Object ids annotated in a BOP split (or scene) folder's ``scene_gt.json`` files."""
     ids: set[int] = set()
@@ -348,10 +374,12 @@ def _encode(estimator: TwoViewEstimator, rgb: np.ndarray) -> tuple[ViewFeatures,
     return feats, time.perf_counter() - t0
 
 
-def _score(est: Estimate, T_gt: np.ndarray, obj: Any, kp_gt: np.ndarray) -> tuple[float, float]:
+def _score(
+    est: Estimate, T_gt: np.ndarray, scorer: metrics.PoseScorer, kp_gt: np.ndarray
+) -> tuple[float, float]:
     if not est.found or not np.all(np.isfinite(est.T_ref_obj)):
         return math.inf, math.inf
-    err = metrics.add_or_add_s(est.T_ref_obj, T_gt, obj)
+    err = scorer.error(est.T_ref_obj, T_gt)
     kp = np.asarray(est.keypoints_ref, np.float64)
     kerr = metrics.keypoint_error(kp, kp_gt) if np.all(np.isfinite(kp)) else math.inf
     return float(err), float(kerr)
@@ -379,6 +407,7 @@ def evaluate_split(
     """
     split_dir = Path(split_dir)
     obj = _check_object(estimator, split_dir)
+    scorer = metrics.PoseScorer.for_object(obj)  # all mesh vertices, as the BOP toolkit
     methods = make_methods(estimator, config) if methods is None else methods
     size = (estimator.config.image_width, estimator.config.image_height)
     with warnings.catch_warnings():
@@ -417,10 +446,11 @@ def evaluate_split(
             t0 = time.perf_counter()
             est = method.predict(ref, query, K, T_qr, ref_features=f_ref, query_features=f_query)
             dt = time.perf_counter() - t0 + sum(share[v] for v in _FEATURE_USE[name])
-            err, kerr = _score(est, T_gt, obj, kp_gt)
+            err, kerr = _score(est, T_gt, scorer, kp_gt)
             vf = float(s.visib_fract_ref)
             results.append(
                 PairResult(
+                    split_dir.parent.name,
                     split_dir.name,
                     name,
                     int(obj.obj_id),
@@ -429,7 +459,7 @@ def evaluate_split(
                     int(s.im_id),
                     int(s.im_id_query),
                     err,
-                    bool(metrics.add_success(err, float(obj.diameter), config.k)),
+                    bool(scorer.success(err, config.k)),
                     kerr,
                     vf,
                     float(s.baseline_m),
@@ -820,7 +850,9 @@ def run_evaluation(
     )
     if hard:
         files["fig5"] = plot_hard_cases(hard, hard_points, out / "fig5_hard_cases.png")
-    for (split, method), rs in sorted(_group(all_results, lambda r: (r.split, r.method)).items()):
+    for (dataset, split, method), rs in sorted(
+        _group(all_results, lambda r: (r.dataset, r.split, r.method)).items()
+    ):
         rows = [
             bop.ResultRow(
                 r.scene_id,
@@ -834,9 +866,9 @@ def run_evaluation(
             for r in rs
             if r.found
         ]
-        p = out / f"bop_{method}_{split}.csv"
-        bop.write_results_csv(p, rows)
-        files[f"bop_{method}_{split}"] = p
+        name = bop.results_filename(bop_method_name(method), bop.bop_dataset_name(dataset), split)
+        bop.write_results_csv(out / "bop" / name, bop.per_image_times(rows))
+        files[f"bop/{name}"] = out / "bop" / name
     timing = {
         m: float(np.median([r.time_s for r in all_results if r.method == m]))
         for m in _methods_in(all_results)
@@ -861,6 +893,7 @@ def run_evaluation(
         "seeds": {
             "vote_seed": config.seed,
             "scene_ids": {s: sorted({r.scene_id for r in rs}) for s, rs in per_split.items()},
+            "render": {str(Path(d)): read_render_info(d) for d in data_dirs},
             "render_seed_rule": "scripts/render_dataset.py: scene seed = base seed + scene_id; "
             "base 0 for train* splits, 1_000_000 for the others unless --seed was given",
         },

@@ -3,11 +3,15 @@
 Pure NumPy functions, no state, no I/O. Units: metres and degrees.
 
 Definitions (Hinterstoisser et al. 2012, as in ``bop_toolkit_lib/pose_error.py``):
-    * ``add`` (BOP ``add``): mean over the model points ``x`` of
-      ``|| T_est x - T_gt x ||``.
-    * ``add_s`` (BOP ``adi``): mean over the *estimated* points ``T_est x`` of the distance to
-      the nearest ground-truth point ``T_gt y`` (the nearest neighbour over all model points).
+    * ``add`` (BOP ``add``): ``mean_i || T_est x_i - T_gt x_i ||`` over the model points.
+    * ``add_s`` (BOP ``adi``): ``mean_i min_j || T_gt x_i - T_est x_j ||``: for each
+      *ground-truth*-transformed point, the distance to the nearest *estimated* point.
     * success: ``err < k * diameter`` with ``k = 0.1``.
+
+Model points: the BOP toolkit scores on all vertices of the model's mesh;
+:func:`eval_points` returns them for an ``ObjectModel`` and :class:`PoseScorer` holds them
+with their KD-tree built once (use it in loops). ``ObjectModel.points`` (a surface sample)
+is for training and drawing, not for scoring.
 
 Convention: poses are ``T_cam_obj`` (4, 4) rigid transforms (object frame to camera frame),
 model points are in the object frame, metres.
@@ -24,10 +28,12 @@ if TYPE_CHECKING:
     from estimator.objects import ObjectModel
 
 __all__ = [
+    "PoseScorer",
     "add",
     "add_or_add_s",
     "add_s",
     "add_success",
+    "eval_points",
     "keypoint_error",
     "occlusion_bin",
     "rotation_error_deg",
@@ -85,37 +91,116 @@ def add(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray) -> float:
 def add_s(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray) -> float:
     """Average closest-point distance (ADD-S, BOP ``adi``), for symmetric objects.
 
+    ``ADD-S = mean_i min_j || T_gt x_i - T_est x_j ||``: for each ground-truth-transformed
+    model point, the distance to the nearest estimated model point (the direction of the
+    BOP toolkit's ``adi``; the reverse direction differs by up to ~35 % on LM-O models).
+
     Args:
         T_est: (4, 4) estimated pose ``T_cam_obj``, metres.
         T_gt: (4, 4) ground-truth pose ``T_cam_obj``, metres.
-        points: (M, 3) model points in the object frame, metres.
+        points: (M, 3) model points in the object frame, metres (BOP: all mesh vertices).
 
     Returns:
-        Mean over the estimated points ``T_est x_i`` of ``min_j || T_est x_i - T_gt x_j ||``,
-        metres. Always ``<= add(T_est, T_gt, points)``.
+        The error, metres. Always ``<= add(T_est, T_gt, points)``.
+
+    Example:
+        >>> pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]])
+        >>> T_est = np.eye(4); T_est[0, 3] = 3.0  # estimated points at x = 3, 4, 6
+        >>> round(add_s(T_est, np.eye(4), pts), 6)  # gt x = 0, 1, 3: distances 3, 2, 0
+        1.666667
     """
     T_est = _check_pose("T_est", T_est)
     T_gt = _check_pose("T_gt", T_gt)
     points = _check_points("points", points)
-    pts_est = _apply(T_est, points)  # (M, 3)
-    pts_gt = _apply(T_gt, points)  # (M, 3)
-    dist, _ = cKDTree(pts_gt).query(pts_est, k=1)  # (M,)
+    return _add_s_tree(T_est, T_gt, points, cKDTree(points))
+
+
+def _add_s_tree(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray, tree: cKDTree) -> float:
+    """ADD-S with an object-frame KD-tree of ``points``.
+
+    Distances are invariant under rigid motions, so the ground-truth points are mapped into
+    the estimated object frame, ``inv(T_est) @ T_gt @ x_i``, and their nearest neighbours
+    among the (untransformed) model points are the nearest estimated points.
+    """
+    T_est_gt = np.linalg.inv(T_est) @ T_gt  # (4, 4) gt object frame -> estimated object frame
+    dist, _ = tree.query(_apply(T_est_gt, points), k=1)  # (M,)
     return float(np.mean(dist))
+
+
+def eval_points(obj: object) -> np.ndarray:
+    """The points the BOP toolkit scores an object on: all vertices of its mesh.
+
+    Args:
+        obj: an ``ObjectModel`` (``mesh`` in metres), or anything with ``points`` (M, 3)
+            (e.g. a checkpoint's stored object without a mesh; its points are then used).
+
+    Returns:
+        (V, 3) float64 points, object frame, metres.
+    """
+    mesh = getattr(obj, "mesh", None)
+    if mesh is not None:
+        return np.asarray(mesh.vertices, dtype=np.float64)
+    return np.asarray(obj.points, dtype=np.float64)
 
 
 def add_or_add_s(T_est: np.ndarray, T_gt: np.ndarray, obj: ObjectModel) -> float:
     """ADD(-S): ADD-S for a symmetric object (``obj.is_symmetric``), ADD otherwise.
 
+    Scored on :func:`eval_points` (all mesh vertices); in a loop use :class:`PoseScorer`.
+
     Args:
         T_est: (4, 4) estimated pose ``T_cam_obj``, metres.
         T_gt: (4, 4) ground-truth pose ``T_cam_obj``, metres.
-        obj: the object; its ``points`` ((M, 3), object frame, metres) are used.
+        obj: the object.
 
     Returns:
         The error, metres.
     """
     fn = add_s if bool(obj.is_symmetric) else add
-    return fn(T_est, T_gt, obj.points)
+    return fn(T_est, T_gt, eval_points(obj))
+
+
+class PoseScorer:
+    """ADD, ADD-S and ADD(-S) of one object on fixed model points, the KD-tree built once.
+
+    Args:
+        points: (M, 3) model points, object frame, metres (BOP: :func:`eval_points`).
+        is_symmetric: whether ADD-S (not ADD) is the object's error.
+        diameter: object diameter, metres (for :meth:`success`).
+    """
+
+    def __init__(self, points: np.ndarray, is_symmetric: bool, diameter: float) -> None:
+        self.points = _check_points("points", points)
+        self.is_symmetric = bool(is_symmetric)
+        if not (np.isfinite(diameter) and diameter > 0):
+            raise ValueError(
+                f"diameter: expected a positive finite value in metres, got {diameter}"
+            )
+        self.diameter = float(diameter)
+        self._tree = cKDTree(self.points)
+
+    @classmethod
+    def for_object(cls, obj: object) -> PoseScorer:
+        """A scorer on the object's :func:`eval_points` (all mesh vertices)."""
+        return cls(eval_points(obj), bool(obj.is_symmetric), float(obj.diameter))
+
+    def add(self, T_est: np.ndarray, T_gt: np.ndarray) -> float:
+        """ADD, metres (see :func:`add`)."""
+        return add(T_est, T_gt, self.points)
+
+    def add_s(self, T_est: np.ndarray, T_gt: np.ndarray) -> float:
+        """ADD-S, metres (see :func:`add_s`), with the KD-tree built once."""
+        T_est = _check_pose("T_est", T_est)
+        T_gt = _check_pose("T_gt", T_gt)
+        return _add_s_tree(T_est, T_gt, self.points, self._tree)
+
+    def error(self, T_est: np.ndarray, T_gt: np.ndarray) -> float:
+        """ADD(-S): ADD-S if the object is symmetric, else ADD, metres."""
+        return self.add_s(T_est, T_gt) if self.is_symmetric else self.add(T_est, T_gt)
+
+    def success(self, err: float | np.ndarray, k: float = 0.1) -> bool | np.ndarray:
+        """``err < k * diameter`` (see :func:`add_success`)."""
+        return add_success(err, self.diameter, k)
 
 
 def add_success(err: float | np.ndarray, diameter: float, k: float = 0.1) -> bool | np.ndarray:

@@ -450,6 +450,9 @@ def validate(
     was_training = model.training
     model.eval()
     obj = model.object_model
+    # validation selects checkpoints only: the training subsample of surface points suffices
+    # (the evaluation scores on all mesh vertices, as the BOP toolkit does)
+    scorer = metrics.PoseScorer(obj.points, bool(obj.is_symmetric), float(obj.diameter))
     errs, errs_c, sums, n_batches = [], [], {}, 0
     try:
         for batch in loader:
@@ -464,7 +467,7 @@ def validate(
                 T_np = T_est.double().cpu().numpy()
                 for b in range(len(T_gt)):
                     ok = np.all(np.isfinite(T_np[b]))
-                    dst.append(metrics.add_or_add_s(T_np[b], T_gt[b], obj) if ok else float("inf"))
+                    dst.append(scorer.error(T_np[b], T_gt[b]) if ok else float("inf"))
     finally:
         model.train(was_training)
     if not errs:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -78,6 +80,15 @@ def test_seeds_and_dataset_loader(dataset):
     # scenes differ (seed = base seed + scene id)
     a, b = (bop.read_scene(d)[0] for d in bop.list_scene_dirs(root / "train"))
     assert not np.allclose(a.T_cam_world, b.T_cam_world)
+
+
+def test_render_info_records_the_seeds(dataset):
+    root, kwargs, _ = dataset
+    info = json.loads((root / "train" / bop.RENDER_INFO).read_text())
+    assert info["base_seed"] == 0 and info["scene_seed"] == "base_seed + scene_id"
+    assert info["num_scenes"] == kwargs["num_scenes"] and info["object"] == kwargs["object_name"]
+    with pytest.raises(ValueError, match="seed"):
+        render_dataset(**{**kwargs, "seed": 5})  # resuming with another seed would mix seeds
 
 
 def test_second_run_changes_nothing(dataset):

@@ -228,7 +228,9 @@ def test_reward_terms_sum_to_reward(env_id):
             err = metrics.add_or_add_s(info["T_ref_obj_est"], info["T_ref_obj_gt"], u.object_model)
             assert info["add_or_add_s"] == pytest.approx(err, rel=1e-9)
             assert info["add_s"] == pytest.approx(
-                metrics.add_s(info["T_ref_obj_est"], info["T_ref_obj_gt"], u.object_model.points)
+                metrics.add_s(
+                    info["T_ref_obj_est"], info["T_ref_obj_gt"], metrics.eval_points(u.object_model)
+                )
             )
             assert info["is_success"] == (err < 0.1 * u.object_model.diameter)
             if term or trunc:

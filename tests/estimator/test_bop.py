@@ -265,6 +265,69 @@ def test_results_csv_round_trip(tmp_path):
         bop.write_results_csv(path, [rows[0]._replace(R=np.eye(2))])
 
 
+def _toolkit_parse_result_name(filename):
+    # eval_calc_errors.py of the BOP toolkit: method, then dataset-split[-split_type]
+    info = Path(filename).stem.split("_")
+    dataset_info = info[1].split("-")
+    split_type = dataset_info[2] if len(dataset_info) > 2 else None
+    return info[0], dataset_info[0], dataset_info[1], split_type, len(info)
+
+
+def _toolkit_check_times(path):
+    # inout.check_bop_results: every estimate of one image carries the same time
+    times = {}
+    for r in bop.read_results_csv(path):
+        key = (r.scene_id, r.im_id)
+        if key in times and abs(times[key] - r.time_s) > 0.001:
+            return False
+        times.setdefault(key, r.time_s)
+    return True
+
+
+def test_results_file_names_parse_as_the_toolkit_does():
+    name = bop.results_filename(
+        "latefusionsvd", bop.bop_dataset_name("data/lmo-ape"), "test_occluded"
+    )
+    assert name == "latefusionsvd_lmoape-test-occluded.csv"
+    assert _toolkit_parse_result_name(name) == ("latefusionsvd", "lmoape", "test", "occluded", 2)
+    assert _toolkit_parse_result_name(bop.results_filename("ours", "lmo", "test")) == (
+        "ours",
+        "lmo",
+        "test",
+        None,
+        2,
+    )
+    for bad in (
+        ("late_fusion", "lmo", "test"),
+        ("ours", "lmo-ape", "test"),
+        ("ours", "lmo", "a_b_c"),
+    ):
+        with pytest.raises(ValueError, match="method|dataset|split"):
+            bop.results_filename(*bad)
+
+
+def test_one_time_per_image_round_trip(tmp_path):
+    # two objects in one image, each estimate timed on its own: BOP wants their sum on both
+    R = np.eye(3)
+    rows = [
+        bop.ResultRow(2, 3, 1, 0.9, R, np.array([0.0, 0.0, 0.5]), 0.10),
+        bop.ResultRow(2, 3, 5, 0.8, R, np.array([0.1, 0.0, 0.6]), 0.25),
+        bop.ResultRow(2, 4, 1, 0.7, R, np.array([0.0, 0.1, 0.5]), 0.20),
+    ]
+    path = tmp_path / bop.results_filename("ours", "lmo", "test")
+    with pytest.raises(ValueError, match="one time per image"):
+        bop.write_results_csv(path, rows)
+    assert not path.exists()
+    assert bop.write_results_csv(path, bop.per_image_times(rows)) == 3
+    assert _toolkit_check_times(path)
+    back = bop.read_results_csv(path)
+    assert [r.time_s for r in back] == pytest.approx([0.35, 0.35, 0.20])
+    assert [(r.scene_id, r.im_id, r.obj_id) for r in back] == [(2, 3, 1), (2, 3, 5), (2, 4, 1)]
+    np.testing.assert_allclose(back[1].t, [0.1, 0.0, 0.6], atol=1e-12)
+    unknown = bop.per_image_times([rows[0], rows[1]._replace(time_s=-1.0)])
+    assert [r.time_s for r in unknown] == [-1.0, -1.0]
+
+
 def test_write_models_round_trip(tmp_path):
     from estimator.objects import ObjectModel
 

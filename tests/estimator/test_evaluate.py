@@ -56,8 +56,11 @@ def test_untrained_model_produces_every_table_and_file(setup, tmp_path):
     summary = json.loads((tmp_path / "results.json").read_text())
     assert len(summary["checkpoints"][0]["sha256"]) == 64
     assert len(summary["per_pair"]) == len(rep.results)
+    assert set(summary["seeds"]["render"]) == {str(root / "test"), str(root / "occluded")}
+    dataset = bop.bop_dataset_name(root)
     for method in METHODS:
-        rows = bop.read_results_csv(tmp_path / f"bop_{method}_test.csv")
+        name = bop.results_filename(method.replace("_", ""), dataset, "test")
+        rows = bop.read_results_csv(tmp_path / "bop" / name)
         found = [r for r in rep.results if r.method == method and r.split == "test" and r.found]
         assert len(rows) == len(found)
         for row, r in zip(rows, found, strict=True):
@@ -68,6 +71,7 @@ def test_untrained_model_produces_every_table_and_file(setup, tmp_path):
 
 def _result(method, obj_id, success, add=0.01, kerr=0.02):
     return PairResult(
+        "d",
         "s",
         method,
         obj_id,

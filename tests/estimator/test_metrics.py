@@ -35,10 +35,50 @@ def _bop_add(R_est, t_est, R_gt, t_gt, pts):
 
 
 def _bop_adi(R_est, t_est, R_gt, t_gt, pts):
+    # pose_error.adi: nearest neighbours *from* the ground-truth vertices *to* the estimated ones
     pts_est = _bop_transform_pts_Rt(pts, R_est, t_est)
     pts_gt = _bop_transform_pts_Rt(pts, R_gt, t_gt)
-    d = np.linalg.norm(pts_est[:, None, :] - pts_gt[None, :, :], axis=2)  # (M_est, M_gt)
+    d = np.linalg.norm(pts_gt[:, None, :] - pts_est[None, :, :], axis=2)  # (M_gt, M_est)
     return d.min(axis=1).mean()
+
+
+def test_add_s_direction_hand_computed():
+    # gt points x = 0, 1, 3; estimate shifted by 3: x = 3, 4, 6.
+    # BOP adi (gt -> nearest estimated): 3, 2, 0 -> 5/3. The reverse direction
+    # (estimated -> nearest gt): 0, 1, 3 -> 4/3, which is what a swapped implementation returns.
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [3.0, 0, 0]])
+    T_est = np.eye(4)
+    T_est[0, 3] = 3.0
+    assert metrics.add_s(T_est, np.eye(4), pts) == pytest.approx(5.0 / 3.0, rel=1e-12)
+    assert metrics.add_s(np.eye(4), T_est, pts) == pytest.approx(4.0 / 3.0, rel=1e-12)
+    scorer = metrics.PoseScorer(pts, is_symmetric=True, diameter=3.0)
+    assert scorer.add_s(T_est, np.eye(4)) == pytest.approx(5.0 / 3.0, rel=1e-12)
+    assert scorer.error(T_est, np.eye(4)) == pytest.approx(5.0 / 3.0, rel=1e-12)
+
+
+def test_pose_scorer_matches_functions_on_random_poses():
+    rng = np.random.default_rng(7)
+    pts = rng.normal(scale=0.05, size=(400, 3))
+    sym = metrics.PoseScorer(pts, is_symmetric=True, diameter=0.2)
+    asym = metrics.PoseScorer(pts, is_symmetric=False, diameter=0.2)
+    for _ in range(5):
+        T_est, T_gt = _rigid(rng), _rigid(rng)
+        assert sym.add_s(T_est, T_gt) == pytest.approx(metrics.add_s(T_est, T_gt, pts), rel=1e-9)
+        assert asym.error(T_est, T_gt) == pytest.approx(metrics.add(T_est, T_gt, pts), rel=1e-12)
+        args = (T_est[:3, :3], T_est[:3, 3], T_gt[:3, :3], T_gt[:3, 3], pts)
+        assert sym.error(T_est, T_gt) == pytest.approx(_bop_adi(*args), rel=1e-9)
+
+
+def test_eval_points_are_the_mesh_vertices():
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    obj = SimpleNamespace(mesh=mesh, points=np.zeros((5, 3)), is_symmetric=True, diameter=0.1)
+    assert np.array_equal(metrics.eval_points(obj), np.asarray(mesh.vertices))
+    stored = SimpleNamespace(points=np.ones((5, 3)), is_symmetric=False, diameter=0.1)
+    assert np.array_equal(metrics.eval_points(stored), np.ones((5, 3)))
+    with pytest.raises(ValueError, match="diameter"):
+        metrics.PoseScorer(np.zeros((3, 3)), True, diameter=0.0)
 
 
 def test_against_bop_transcription():
