@@ -294,8 +294,9 @@ def load_estimator(path: str | Path, models_dir: str | Path | None = None) -> Tw
 
 
 def bop_method_name(method: str) -> str:
-    """A method's name in BOP results files: without underscores (``late_fusion_svd`` ->
-    ``latefusionsvd``), since the toolkit splits file names at ``_``.
+    """A method's name in BOP results files: ``late_fusion_svd`` -> ``latefusionsvd``.
+
+    The BOP toolkit splits result file names at ``_``, so the name holds none.
     """
     return method.replace("_", "")
 
