@@ -213,12 +213,17 @@ def _total(stats: tuple[ProcStats, ...], step: int, elapsed_s: float) -> Sample:
 
 def resolve_estimator(
     spec: str, object_name: str, tmp_dir: str | os.PathLike, fast_checkpoint: str
-):
-    """The env's ``estimator=`` argument for a soak spec, and a label saying what it is.
+) -> tuple[str, str]:
+    """The env's ``estimator=`` spec for a soak spec, and a label saying what it is.
+
+    The soak's spellings map to ``estimator.loading.load_estimator`` specs (``"analytic"``
+    or a checkpoint path); a checkpoint is loaded here once, in the parent, so a missing or
+    foreign file fails before any worker starts (the workers load it again from its path).
 
     Args:
-        spec: ``"analytic"``, ``"fast"`` or a checkpoint path.
-        object_name: built-in object the untrained estimator is made for.
+        spec: ``"analytic"``, ``"fast"`` (``fast_checkpoint`` when the file exists, else an
+            untrained ``fast`` estimator) or a checkpoint path.
+        object_name: built-in object the estimator must be (or is, untrained) made for.
         tmp_dir: folder for the untrained estimator's checkpoint (workers load it from there).
         fast_checkpoint: checkpoint ``"fast"`` uses when the file exists.
 
@@ -227,30 +232,28 @@ def resolve_estimator(
         ``"checkpoint:<path>"`` or ``"untrained-fast"``.
 
     Raises:
-        ValueError: for a path that is not a file.
+        ValueError: for a path that is not a readable checkpoint, or one for another object.
     """
-    if spec == "analytic":
-        return "analytic", "analytic"
-    if spec == "fast":
-        if Path(fast_checkpoint).is_file():
-            return str(fast_checkpoint), f"checkpoint:{fast_checkpoint}"
-        from envs.objects import builtin_object
+    from envs.objects import builtin_object
+    from estimator.loading import ANALYTIC, load_estimator
+
+    if spec == ANALYTIC:
+        return ANALYTIC, "analytic"
+    if spec == "fast" and not Path(fast_checkpoint).is_file():
+        import torch
+
         from estimator.model import EstimatorConfig, TwoViewEstimator
 
         config = EstimatorConfig.preset("fast", **UNTRAINED_FAST_OVERRIDES)
         path = Path(tmp_dir) / f"untrained-fast-{object_name}.pt"
-        import torch
-
         model = TwoViewEstimator(config, builtin_object(object_name))
         with torch.no_grad():  # a non-empty predicted mask: every stage runs (as bench_estimator)
             model.feature_net.seg_head.bias.fill_(10.0)
         model.save(path)  # atomic
         return str(path), "untrained-fast"
-    if not Path(spec).is_file():
-        raise ValueError(
-            f"estimator: expected 'analytic', 'fast' or a checkpoint file, got {spec!r}"
-        )
-    return str(spec), f"checkpoint:{spec}"
+    path = str(fast_checkpoint) if spec == "fast" else str(spec)
+    load_estimator(path, builtin_object(object_name))  # fails early for a bad file or object
+    return path, f"checkpoint:{path}"
 
 
 def _rate(times: np.ndarray, steps_per_call: int, lo: int, hi: int) -> float:

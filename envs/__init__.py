@@ -40,9 +40,9 @@ def _register() -> None:
         # TimeLimit, which would also flag the terminating step as truncated)
         "StereoPose/Tabletop-v0": ("envs.tabletop:TabletopEnv", None),
         # up to max_steps moves with a stop signal (default max_steps=4)
-        "StereoPose/TabletopSequential-v0": ("envs.tabletop:TabletopSequentialEnv", 4),
+        "StereoPose/TabletopSequential-v0": ("envs.variants:TabletopSequentialEnv", 4),
         # Discrete(K) over a fixed set of candidate displacements
-        "StereoPose/TabletopDiscrete-v0": ("envs.tabletop:TabletopDiscreteEnv", None),
+        "StereoPose/TabletopDiscrete-v0": ("envs.variants:TabletopDiscreteEnv", None),
     }
     for env_id, (entry_point, max_steps) in specs.items():
         if env_id not in registry:

@@ -34,8 +34,8 @@ from tqdm import tqdm
 from envs.camera import look_at
 from envs.scene import SceneConfig, TabletopScene
 from estimator import bop
-from estimator.checkpoint import ensure_writable_dir
 from estimator.geometry import invert_transform
+from estimator.io import atomic_write_json, ensure_writable_dir
 from estimator.objects import ObjectModel
 
 __all__ = [
@@ -294,7 +294,7 @@ def _write_camera_json(root: Path, config: SceneConfig, K: np.ndarray) -> None:
         "cx": float(K[0, 2]), "cy": float(K[1, 2]), "fx": float(K[0, 0]), "fy": float(K[1, 1]),
         "depth_scale": 0.1, "width": config.width, "height": config.height,
     }  # fmt: skip
-    bop._atomic_write_json(path, cam)
+    atomic_write_json(path, cam, fsync=False)
 
 
 def _write_render_info(split_dir: Path, info: dict) -> None:
@@ -311,7 +311,7 @@ def _write_render_info(split_dir: Path, info: dict) -> None:
         info["num_scenes"] = max(int(old.get("num_scenes", 0)), info["num_scenes"])
         if old == info:
             return  # a resume that changes nothing leaves the file alone
-    bop._atomic_write_json(path, info)
+    atomic_write_json(path, info, fsync=False)
 
 
 def _split_statistics(split_dir: Path, num_scenes: int) -> tuple[list[float], list[float]]:

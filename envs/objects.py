@@ -20,7 +20,8 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from estimator.geometry import make_transform
-from estimator.objects import ObjectModel, VisualPart, rotations_about_axis
+from estimator.mesh import VisualPart, rotations_about_axis
+from estimator.objects import ObjectModel
 
 Part = tuple[trimesh.Trimesh, tuple[float, float, float, float]]
 """A primitive mesh (metres) and its RGBA colour in [0, 1]."""

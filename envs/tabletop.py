@@ -3,13 +3,17 @@
 Shaped like Gymnasium's MuJoCo envs: one base class (``TabletopEnv``) with ``reset`` / ``step``
 built from a few overridable pieces (``_parse_action``, ``_get_obs``, ``_get_rew`` returning the
 reward and its terms), every reward term in ``info``, and episode limits from
-``register(max_episode_steps=...)`` in ``envs/__init__.py``.
+``register(max_episode_steps=...)`` in ``envs/__init__.py``. The variants
+(``TabletopSequentialEnv``, ``TabletopDiscreteEnv``) live in ``envs.variants``.
 
 An episode: ``reset`` re-randomises the (compiled once) tabletop scene, samples a reference
 camera on a cap around the target (looking at it with jitter), renders the reference view and
-estimates the object's centre *without ground truth* (the estimator's predicted mask centroid,
-or for the analytic surrogate the rendered visible mask's centroid, unprojected at the prior
-depth). ``step`` moves the query camera to ``reference centre + displacement`` (displacement in
+encodes it with the estimator (``PoseEstimator.encode_reference``), whose initial centre is
+estimated *without ground-truth pose* (the network's predicted mask centroid, or for the
+analytic surrogate the rendered visible mask's centroid, unprojected at the prior depth).
+Any estimator is used through the one ``PoseEstimator`` protocol, loaded by
+``estimator.loading.load_estimator``; the env never branches on which one it holds.
+``step`` moves the query camera to ``reference centre + displacement`` (displacement in
 the reference camera frame), keeps it fixating that estimated centre, renders the query view,
 runs the estimator on (reference, query) and scores the pose by ADD(-S).
 
@@ -24,12 +28,13 @@ object               "mug"                          built-in name, "lmo:<id>" (L
                                                     ``ObjectModel``
 object_units         "m"                            units of a mesh file ("m", "cm", "mm")
 estimator            "analytic"                     "analytic" (the SURROGATE error model of
-                                                    ``envs.analytic``), a checkpoint path or a
-                                                    ``TwoViewEstimator``; a checkpoint for
-                                                    another object -> ``ValueError``
+                                                    ``estimator.analytic``), a checkpoint path
+                                                    or a ``PoseEstimator`` (see
+                                                    ``load_estimator``); one made for another
+                                                    object -> ``ValueError``
 scene_config         None                           ``SceneConfig``; None: the estimator's
-                                                    input size (``TwoViewEstimator``) or
-                                                    160 x 120 pixels, other fields default
+                                                    ``image_size`` or (when None) 160 x 120
+                                                    pixels, other fields default
 obs_size             64                             side of the "ref"/"query" observation
                                                     crops (pixels, >= 64)
 crop_scale           2.0                            crop side = crop_scale x diameter at the
@@ -50,8 +55,9 @@ min_camera_height    0.05                           the query camera centre stay
                                                     table plane z = 0 by this (m)
 min_camera_distance  0.15                           and at least this far from the fixation
                                                     point (m)
-prior_depth          None                           depth of the initial centre (m); None: the
-                                                    estimator's config, else mean distance
+prior_depth          None                           the surrogate's prior depth of the initial
+                                                    centre (m); None: mean ``distance``
+                                                    (learned estimators keep their own)
 analytic_config      None                           ``AnalyticConfig`` of the surrogate
 scene_reuse          1                              episodes per scene randomisation (a reset
                                                     with a seed always re-randomises)
@@ -87,58 +93,48 @@ the diameter and ``travel_m`` the distance the camera moved:
 - move_cost * travel_m``; the three terms are ``info["reward_success"]``,
 ``info["reward_dense"]``, ``info["reward_move"]`` and sum to the reward.
 ``TabletopSequentialEnv`` rewards the improvement of the first two terms over the previous
-estimate (before the first estimate: no success and the dense floor ``-dense_cap``).
+estimate (see ``envs.variants``).
 
 ``info`` after a step: ``add``, ``add_s``, ``add_or_add_s`` (the one scored), ``is_success``,
 ``baseline_m``, ``travel_m``, ``T_ref_obj_est``, ``T_ref_obj_gt``, ``T_query_ref``, ``K``,
 ``T_world_cam_ref``, ``T_world_cam_query`` (OpenCV frame, MuJoCo's own camera pose converted),
 ``displacement_ref``, ``visib_fract_ref``, ``visib_fract_query``, ``estimator_kind``
-("analytic-surrogate" or "two-view"), ``confidence``, ``found``, ``step_index``, the reward
-terms and ``score`` (success + dense term of the current estimate).
+(the estimator's ``kind``: "analytic-surrogate", "two-view", ...), ``confidence``, ``found``,
+``step_index``, the reward terms and ``score`` (success + dense term of the current estimate).
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.analytic import (
-    ESTIMATOR_KIND as ANALYTIC_KIND,
-)
-from envs.analytic import (
-    AnalyticConfig,
-    AnalyticStereoEstimator,
-    AnalyticTruth,
-    center_from_mask,
-)
 from envs.camera import look_at, sample_view_on_cap
 from envs.rendering import crop_square, draw_model_points, put_label, tile_horizontal
 from envs.scene import SceneConfig, TabletopScene
 from estimator import metrics
-from estimator.geometry import (
-    invert_transform,
-    make_transform,
-    project,
-    scale_intrinsics,
-    transform_points,
-)
+from estimator.geometry import invert_transform, project, relative_pose, transform_points
+from estimator.loading import load_estimator
 from estimator.objects import ObjectModel
-from estimator.types import Estimate, View, same_object
+from estimator.types import Estimate, Reference, View
 
-TWO_VIEW_KIND = "two-view"
+if TYPE_CHECKING:
+    from estimator.analytic import AnalyticConfig
+
+DEFAULT_IMAGE_SIZE = (160, 120)
+"""(W, H) of the rendered images, pixels, when neither ``scene_config`` nor the estimator
+sets one."""
 MIN_BASELINE_M = 1e-3
 """Below this baseline no estimate is made (placeholder pose, ``found=False``)."""
 SPREAD_CAP_M = 1.0
 """Keypoint spreads in the observation are capped at this (the estimator may report inf)."""
 
 
-class _Result(NamedTuple):
-    """One query view and what was estimated from it (internal)."""
+class MoveResult(NamedTuple):
+    """One query view and what was estimated from it (the env's state after a move)."""
 
     query: View
     estimate: Estimate
@@ -181,15 +177,6 @@ def resolve_object(obj: str | Path | ObjectModel, units: str = "m") -> ObjectMod
         f"object: expected a built-in name {builtin_object_names()}, 'lmo:<id>', a mesh file "
         f"or an ObjectModel, got {obj!r}"
     )
-
-
-def _check_same_object(est_obj: Any, obj: ObjectModel) -> None:
-    if not same_object(est_obj, obj):
-        raise ValueError(
-            f"estimator: made for object {getattr(est_obj, 'name', '?')!r} (diameter "
-            f"{float(est_obj.diameter):.4f} m), but the env's object is {obj.name!r} "
-            f"(diameter {obj.diameter:.4f} m)"
-        )
 
 
 class TabletopEnv(gym.Env):
@@ -281,43 +268,19 @@ class TabletopEnv(gym.Env):
         self.scene_reuse = int(scene_reuse)
 
         # Estimator first: its input size sets the default render size.
-        two_view = None
-        if isinstance(estimator, str) and estimator == "analytic":
-            self.estimator_kind = ANALYTIC_KIND
-        else:
-            from estimator.model import TwoViewEstimator
-
-            if isinstance(estimator, (str, Path)):
-                two_view = TwoViewEstimator.load(estimator)
-            elif isinstance(estimator, TwoViewEstimator):
-                two_view = estimator
-            else:
-                raise ValueError(
-                    "estimator: expected 'analytic', a checkpoint path or a TwoViewEstimator, "
-                    f"got {type(estimator).__name__}"
-                )
-            _check_same_object(two_view.object_model, self.object_model)
-            self.estimator_kind = TWO_VIEW_KIND
+        self.estimator = load_estimator(
+            estimator,
+            self.object_model,
+            prior_depth=float(np.mean(distance)) if prior_depth is None else prior_depth,
+            analytic_config=analytic_config,
+        )
+        self.estimator_kind = self.estimator.kind
+        self.prior_depth = float(self.estimator.prior_depth)
         if scene_config is None:
-            if two_view is not None:
-                scene_config = SceneConfig(
-                    width=two_view.config.image_width, height=two_view.config.image_height
-                )
-            else:
-                scene_config = SceneConfig(width=160, height=120)
-        if prior_depth is None:
-            prior_depth = (
-                two_view.config.prior_depth if two_view is not None else float(np.mean(distance))
-            )
-        self.prior_depth = float(prior_depth)
+            W, H = self.estimator.image_size or DEFAULT_IMAGE_SIZE
+            scene_config = SceneConfig(width=W, height=H)
         self.scene = TabletopScene(self.object_model, scene_config)
         self.K = self.scene.K
-        if two_view is not None:
-            self.estimator = two_view
-        else:
-            self.estimator = AnalyticStereoEstimator(
-                self.object_model, self.K, analytic_config or AnalyticConfig(), self.prior_depth
-            )
 
         n_kp = int(self.object_model.keypoints.shape[0])
         img = spaces.Box(0, 255, (self.obs_size, self.obs_size, 3), np.uint8)
@@ -332,7 +295,7 @@ class TabletopEnv(gym.Env):
         self._points_draw = np.asarray(self.object_model.points)[::3]
         self._scorer = metrics.PoseScorer.for_object(self.object_model)  # all mesh vertices
         self._ref: View | None = None
-        self._result: _Result | None = None
+        self._result: MoveResult | None = None
         self._done = True
         self._episodes_on_scene = 0
 
@@ -357,14 +320,14 @@ class TabletopEnv(gym.Env):
             raise ValueError(f"action: expected finite values, got {a}")
         return np.clip(a, -1.0, 1.0)  # out-of-range values are clipped (documented)
 
-    def _score(self, res: _Result | None) -> tuple[float, float]:
+    def _score(self, res: MoveResult | None) -> tuple[float, float]:
         """(success term, dense term) of an estimate; the floor before the first estimate."""
         if res is None:
             return 0.0, -self.dense_cap
         d = self.object_model.diameter
         return self.success_bonus * float(res.is_success), -min(res.err / d, self.dense_cap)
 
-    def _get_rew(self, res: _Result, prev: _Result | None) -> tuple[float, dict[str, float]]:
+    def _get_rew(self, res: MoveResult, prev: MoveResult | None) -> tuple[float, dict[str, float]]:
         """The reward and its terms (they sum to the reward)."""
         success, dense = self._score(res)
         terms = {
@@ -395,8 +358,8 @@ class TabletopEnv(gym.Env):
                 break
         self._ref = ref
         self._T_world_ref = ref.T_world_cam
-        self._ref_features = None
-        self._center_ref = self._initial_center(ref)  # (3,) reference frame, metres
+        self._ref_enc: Reference = self.estimator.encode_reference(ref)
+        self._center_ref = np.asarray(self._ref_enc.center_ref, np.float64)  # (3,) ref frame, m
         self._center_world = transform_points(self._T_world_ref, self._center_ref[None])[0]
         self._ref_crop = self._crop(ref.rgb, np.eye(4))
         self._query_crop = self._ref_crop
@@ -498,24 +461,6 @@ class TabletopEnv(gym.Env):
 
     # ------------------------------------------------------------------ internals
 
-    def _initial_center(self, ref: View) -> np.ndarray:
-        """Initial centre in the reference frame from the image only (no ground-truth pose)."""
-        if self.estimator_kind == ANALYTIC_KIND:
-            c = center_from_mask(ref.mask_visib, self.K, self.prior_depth)
-        else:
-            import torch
-
-            est = self.estimator
-            self._ref_features = est.encode_view(ref.rgb)
-            W, H = est.image_size
-            K_net = scale_intrinsics(self.K, W / ref.width, H / ref.height)
-            K_t = torch.as_tensor(K_net, dtype=torch.float32)[None]
-            with torch.no_grad():
-                c = est.initial_center(self._ref_features.seg_logits, K_t)[0].double().numpy()
-        if c is None:  # nothing segmented: on the optical axis at the prior depth
-            c = np.array([0.0, 0.0, self.prior_depth])
-        return np.asarray(c, np.float64)
-
     def _crop(self, rgb: np.ndarray, T_cam_ref: np.ndarray) -> np.ndarray:
         """Observation crop around the estimated initial centre seen from camera ``cam``."""
         p = transform_points(T_cam_ref, self._center_ref[None])  # (1, 3)
@@ -535,33 +480,21 @@ class TabletopEnv(gym.Env):
             eye[2] = max(eye[2], self.min_camera_height)
         return eye
 
-    def _move(self, displacement_ref: np.ndarray) -> _Result:
+    def _move(self, displacement_ref: np.ndarray) -> MoveResult:
         eye = self._camera_position(displacement_ref)
         T_world_query = look_at(eye, self._center_world)
         query = self.scene.render(T_world_query, with_depth=False, with_masks=True)
         ref = self._ref
-        T_query_ref = query.T_cam_world @ self._T_world_ref
+        T_query_ref = relative_pose(query.T_cam_world, ref.T_cam_world)
         disp_used = transform_points(invert_transform(self._T_world_ref), eye[None])[0]
         baseline = float(np.linalg.norm(disp_used))
         travel = float(np.linalg.norm(eye - self._position_world))
         self._position_world = eye
-        if baseline <= MIN_BASELINE_M:
-            est = self._placeholder()
-        elif self.estimator_kind == ANALYTIC_KIND:
-            truth = AnalyticTruth(
-                ref.T_cam_obj, float(ref.visib_fract), float(query.visib_fract), self.np_random
-            )
-            est = self.estimator.predict(
-                ref.rgb, query.rgb, self.K, T_query_ref, center=self._center_ref, truth=truth
-            )
+        if baseline <= MIN_BASELINE_M:  # no baseline, no estimate
+            est = Estimate.not_found(self.object_model.keypoints, self._center_ref)
         else:
-            est = self.estimator.predict(
-                ref.rgb,
-                query.rgb,
-                self.K,
-                T_query_ref,
-                center=self._center_ref,
-                ref_features=self._ref_features,
+            est = self.estimator.estimate(
+                self._ref_enc, query, T_query_ref, center=self._center_ref, rng=self.np_random
             )
         T_gt = ref.T_cam_obj
         add = self._scorer.add(est.T_ref_obj, T_gt)
@@ -569,14 +502,7 @@ class TabletopEnv(gym.Env):
         err = add_s if self.object_model.is_symmetric else add
         ok = bool(self._scorer.success(err, self.success_threshold))
         self._query_crop = self._crop(query.rgb, T_query_ref)
-        return _Result(query, est, disp_used, T_query_ref, baseline, travel, add, add_s, err, ok)
-
-    def _placeholder(self) -> Estimate:
-        n = self.object_model.keypoints.shape[0]
-        t = self._center_ref - self.object_model.center
-        T = make_transform(np.eye(3), t)
-        kp = np.asarray(self.object_model.keypoints) + t
-        return Estimate(T, kp, np.full(n, math.inf), 0.0, False)
+        return MoveResult(query, est, disp_used, T_query_ref, baseline, travel, add, add_s, err, ok)
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         n_kp = self.object_model.keypoints.shape[0]
@@ -596,7 +522,7 @@ class TabletopEnv(gym.Env):
         return {"ref": self._ref_crop.copy(), "query": self._query_crop.copy(), "state": state}
 
     def _get_info(
-        self, res: _Result, terms: dict[str, float], travel_m: float | None = None
+        self, res: MoveResult, terms: dict[str, float], travel_m: float | None = None
     ) -> dict:
         success, dense = self._score(res)
         return {
@@ -622,106 +548,3 @@ class TabletopEnv(gym.Env):
             "score": success + dense,
             **terms,
         }
-
-
-class TabletopSequentialEnv(TabletopEnv):
-    """Up to ``max_steps`` moves with a stop signal; the estimator runs at every move.
-
-    Action: ``Box(-1, 1, (4,), float32)``: components 0-2 are the ABSOLUTE displacement of the
-    query camera from the reference camera centre (reference frame, times ``max_baseline``,
-    clipped), as in ``TabletopEnv``; component 3 > 0 means stop: the episode terminates with
-    reward 0 and the current estimate stands (a stop before the first move is ignored and the
-    displacement is applied). The estimator always runs on (reference, current view).
-
-    Reward: the improvement of ``success + dense`` over the previous estimate (the floor
-    ``0 - dense_cap`` before the first one) minus ``move_cost * travel_m`` (travel from the
-    previous camera centre); so the episode return is the last estimate's score plus
-    ``dense_cap`` minus the total move cost. ``info["reward_success"]`` and
-    ``info["reward_dense"]`` are the two improvements.
-
-    Args:
-        max_steps: moves after which the episode is truncated (also set by the registered
-            ``max_episode_steps``; give both when changing it).
-        **kwargs: the ``TabletopEnv`` settings.
-    """
-
-    def __init__(self, max_steps: int = 4, **kwargs: Any) -> None:
-        if (
-            isinstance(max_steps, bool)
-            or not isinstance(max_steps, (int, np.integer))
-            or max_steps < 1
-        ):
-            raise ValueError(f"max_steps: expected an int >= 1, got {max_steps!r}")
-        self.max_steps = int(max_steps)
-        super().__init__(**kwargs)
-
-    def _make_action_space(self) -> spaces.Space:
-        return spaces.Box(-1.0, 1.0, (4,), np.float32)
-
-    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
-        a = self._box_action(action, 4)
-        return a[:3] * self.max_baseline, bool(a[3] > 0)
-
-    def _get_rew(self, res: _Result, prev: _Result | None) -> tuple[float, dict[str, float]]:
-        success, dense = self._score(res)
-        success_prev, dense_prev = self._score(prev)
-        terms = {
-            "reward_success": success - success_prev,
-            "reward_dense": dense - dense_prev,
-            "reward_move": -self.move_cost * res.travel_m,
-        }
-        return float(sum(terms.values())), terms
-
-    def _is_terminal(self, n_moves: int) -> tuple[bool, bool]:
-        return False, n_moves >= self.max_steps
-
-
-class TabletopDiscreteEnv(TabletopEnv):
-    """``TabletopEnv`` with ``Discrete(K)`` actions over fixed candidate displacements.
-
-    The candidates are 8 directions in the reference image plane (angles 0, 45, ..., 315
-    degrees from the camera's +x axis towards +y, i.e. right, down-right, down, ...) times the
-    magnitudes ``magnitudes x max_baseline`` (default fractions (1/6, 1/3, 2/3, 1): 0.05, 0.1,
-    0.2 and 0.3 m), direction-major: action ``i`` is direction ``i // len(magnitudes)`` at
-    magnitude ``i % len(magnitudes)``. ``candidate_displacements`` is the (K, 3) table in
-    metres (reference camera frame). An action outside ``[0, K)`` raises ``ValueError``.
-
-    Args:
-        magnitudes: fractions of ``max_baseline`` in (0, 1].
-        num_directions: directions in the image plane.
-        **kwargs: the ``TabletopEnv`` settings.
-    """
-
-    def __init__(
-        self,
-        magnitudes: tuple[float, ...] = (1 / 6, 1 / 3, 2 / 3, 1.0),
-        num_directions: int = 8,
-        **kwargs: Any,
-    ) -> None:
-        mags = np.asarray(magnitudes, np.float64)
-        if mags.ndim != 1 or mags.size == 0 or np.any(~(mags > 0)) or np.any(mags > 1):
-            raise ValueError(f"magnitudes: expected fractions in (0, 1], got {magnitudes!r}")
-        if num_directions < 1:
-            raise ValueError(f"num_directions: expected >= 1, got {num_directions!r}")
-        self._magnitudes = mags
-        self._num_directions = int(num_directions)
-        super().__init__(**kwargs)
-        angles = 2.0 * np.pi * np.arange(self._num_directions) / self._num_directions
-        dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)  # (D, 3)
-        self.candidate_displacements = (
-            dirs[:, None, :] * (mags * self.max_baseline)[None, :, None]
-        ).reshape(-1, 3)  # (K, 3) metres, reference camera frame
-
-    def _make_action_space(self) -> spaces.Space:
-        return spaces.Discrete(self._num_directions * len(self._magnitudes))
-
-    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
-        a = np.asarray(action)
-        if a.shape != () or not np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_:
-            raise ValueError(
-                f"action: expected an integer in [0, {self.action_space.n}), got {action!r}"
-            )
-        i = int(a)
-        if not 0 <= i < self.action_space.n:
-            raise ValueError(f"action: expected an integer in [0, {self.action_space.n}), got {i}")
-        return self.candidate_displacements[i].copy(), False

@@ -20,7 +20,7 @@ _LAZY = {
     "EstimatorConfig": "estimator.model",
     "ObjectModel": "estimator.objects",
 }
-_SUBMODULES = {"metrics", "bop", "geometry", "data", "baselines", "evaluate", "train"}
+_SUBMODULES = {"metrics", "bop", "geometry", "data", "baselines", "evaluation", "training"}
 
 __all__ = ["Estimate", "EstimatorConfig", "ObjectModel", "Pair", "TwoViewEstimator", "View"]
 

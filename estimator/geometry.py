@@ -80,6 +80,29 @@ def invert_transform(T_a_b: Array) -> Array:
     return make_transform(R_t, -(R_t @ t)[..., 0])
 
 
+def relative_pose(T_b_x: Array, T_a_x: Array) -> Array:
+    """``T_b_a = T_b_x @ inv(T_a_x)``: frame a to frame b through a frame x both know.
+
+    The one place a relative pose is formed: two cameras' world-to-camera poses give
+    ``T_query_ref = relative_pose(T_query_world, T_ref_world)``; two views of one static
+    object give ``relative_pose(T_b_obj, T_a_obj)``.
+
+    Args:
+        T_b_x: (..., 4, 4) frame x to frame b.
+        T_a_x: (..., 4, 4) frame x to frame a.
+
+    Returns:
+        T_b_a: (..., 4, 4).
+
+    Example:
+        >>> T_a = make_transform(np.eye(3), np.array([0.0, 0.0, 1.0]))
+        >>> T_b = make_transform(np.eye(3), np.array([0.1, 0.0, 1.0]))
+        >>> relative_pose(T_b, T_a)[:3, 3].tolist()
+        [0.1, 0.0, 0.0]
+    """
+    return T_b_x @ invert_transform(T_a_x)
+
+
 def transform_points(T_a_b: Array, points_b: Array) -> Array:
     """Map points from frame b to frame a.
 

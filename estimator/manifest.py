@@ -8,23 +8,16 @@ error instead of being loaded.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from estimator.io import atomic_write_text, sha256_file
+
+__all__ = ["MANIFEST_NAME", "record", "verify"]
+
 MANIFEST_NAME = "manifest.json"
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _read(manifest_path: Path) -> dict[str, Any]:
@@ -82,9 +75,5 @@ def record(path: str | os.PathLike, **metadata: Any) -> dict[str, Any]:
     data = _read(manifest_path) if manifest_path.is_file() else {}
     entry = {"sha256": sha256_file(path), "bytes": path.stat().st_size, **metadata}
     data[path.name] = entry
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".manifest.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, manifest_path)
+    atomic_write_text(manifest_path, json.dumps(data, indent=2, sort_keys=True) + "\n")
     return entry

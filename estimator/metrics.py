@@ -112,7 +112,8 @@ def add_s(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray) -> float:
     T_est = _check_pose("T_est", T_est)
     T_gt = _check_pose("T_gt", T_gt)
     points = _check_points("points", points)
-    return _add_s_tree(T_est, T_gt, points, cKDTree(points))
+    dist, _ = cKDTree(_apply(T_est, points)).query(_apply(T_gt, points), k=1)  # (M,)
+    return float(np.mean(dist))
 
 
 def _add_s_tree(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray, tree: cKDTree) -> float:
@@ -128,18 +129,24 @@ def _add_s_tree(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray, tree: c
 
 
 def eval_points(obj: object) -> np.ndarray:
-    """The points the BOP toolkit scores an object on: all vertices of its mesh.
+    """The points the BOP toolkit scores an object on: the vertices of its mesh.
+
+    Each distinct vertex position counts once: a mesh built in memory repeats vertices
+    along its seams (the built-in mug: 818 vertices, 746 positions), and its BOP ``.ply``
+    as written by ``bop.write_models`` holds each position once, which is what the toolkit
+    reads. (Of the LM-O models only the holepuncher's PLY repeats a position: 2 of its
+    15,972 vertices.)
 
     Args:
         obj: an ``ObjectModel`` (``mesh`` in metres), or anything with ``points`` (M, 3)
             (e.g. a checkpoint's stored object without a mesh; its points are then used).
 
     Returns:
-        (V, 3) float64 points, object frame, metres.
+        (V, 3) float64 points, object frame, metres, sorted lexicographically.
     """
     mesh = getattr(obj, "mesh", None)
     if mesh is not None:
-        return np.asarray(mesh.vertices, dtype=np.float64)
+        return np.unique(np.asarray(mesh.vertices, dtype=np.float64), axis=0)
     return np.asarray(obj.points, dtype=np.float64)
 
 

@@ -70,8 +70,28 @@ def _triangle_area(tri: Tensor) -> Tensor:
     return 0.5 * (cross2 + 1e-30).sqrt()
 
 
-def _soft_inliers(T_ref_obj: Tensor, keypoints_ref: Tensor, keypoints_obj: Tensor, g1, g2):
-    """Soft inlier counts of poses (B, K, 4, 4) against keypoints (B, N, 3) -> (B, K)."""
+def soft_inlier_count(
+    T_ref_obj: Tensor,
+    keypoints_ref: Tensor,
+    keypoints_obj: Tensor,
+    g1: float = GAMMA1,
+    g2: float = GAMMA2,
+) -> Tensor:
+    """Soft inlier count ``sum_i sigmoid(g1 * (g2 - d_i))`` of K poses per batch element.
+
+    The one implementation of the paper's soft inlier count (hypothesis scores, the final
+    pose's inliers, the estimator's confidence).
+
+    Args:
+        T_ref_obj: (B, K, 4, 4) poses, object to reference camera, metres.
+        keypoints_ref: (B, N, 3) keypoints, reference camera frame, metres.
+        keypoints_obj: (B, N, 3) the same keypoints in the object frame, metres.
+        g1: sigmoid slope, 1/metres.
+        g2: inlier distance threshold, metres.
+
+    Returns:
+        (B, K) soft inlier counts in [0, N].
+    """
     R = T_ref_obj[..., :3, :3]  # (B, K, 3, 3)
     t = T_ref_obj[..., :3, 3]  # (B, K, 3)
     mapped = keypoints_obj[:, None] @ R.transpose(-1, -2) + t[:, :, None]  # (B, K, N, 3)
@@ -138,7 +158,7 @@ def soft_ransac(
     if weights_only:
         hypotheses = hypotheses.detach()
 
-    scores = _soft_inliers(hypotheses, keypoints_ref, keypoints_obj, gamma1, gamma2)  # (B, C)
+    scores = soft_inlier_count(hypotheses, keypoints_ref, keypoints_obj, gamma1, gamma2)  # (B, C)
     any_valid = valid.any(-1, keepdim=True)  # (B, 1)
     keep = valid | ~any_valid  # (B, C): all triplets when none is valid
     logits = torch.where(keep, scores / temperature, torch.finfo(scores.dtype).min)  # (B, C)
@@ -147,7 +167,7 @@ def soft_ransac(
     t = (weights[..., None] * hypotheses[..., :3, 3]).sum(1)  # (B, 3)
     R_mean = (weights[..., None, None] * hypotheses[..., :3, :3]).sum(1)  # (B, 3, 3)
     T_ref_obj = make_transform(project_to_so3(R_mean), t)  # (B, 4, 4)
-    inliers = _soft_inliers(T_ref_obj[:, None], keypoints_ref, keypoints_obj, gamma1, gamma2)
+    inliers = soft_inlier_count(T_ref_obj[:, None], keypoints_ref, keypoints_obj, gamma1, gamma2)
     assert hypotheses.shape == (B, C, 4, 4)
     return SolverOutput(T_ref_obj, hypotheses, scores, weights, inliers[:, 0])
 

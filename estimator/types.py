@@ -1,17 +1,21 @@
-"""The project's currency: a rendered or real ``View``, a two-view ``Pair`` and an ``Estimate``.
+"""The project's currency: ``View``, ``Pair``, ``Estimate``, and the ``PoseEstimator`` protocol.
 
 The dataset writer, the training loader, the env and the evaluation all pass these types.
+Every estimator (the two-view network, the analytic surrogate, the PVNet monocular and
+late-fusion baselines) implements :class:`PoseEstimator` and is loaded by
+``estimator.loading.load_estimator``, so no caller branches on which one it holds.
 Conventions: metres, OpenCV camera frame, ``T_a_b`` maps points in frame b to frame a.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from estimator.geometry import invert_transform
+from estimator.geometry import invert_transform, make_transform, relative_pose
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,8 +84,9 @@ class Pair:
     @classmethod
     def from_views(cls, ref: View, query: View, obj_id: int = 0) -> Pair:
         """Pair two views by their world poses: ``T_query_ref = T_query_world @ T_world_ref``."""
-        T_query_ref = query.T_cam_world @ invert_transform(ref.T_cam_world)
-        return cls(ref, query, T_query_ref, ref.T_cam_obj, obj_id)
+        return cls(
+            ref, query, relative_pose(query.T_cam_world, ref.T_cam_world), ref.T_cam_obj, obj_id
+        )
 
     @property
     def baseline_m(self) -> float:
@@ -106,6 +111,98 @@ class Estimate(NamedTuple):
     keypoint_spread: np.ndarray
     confidence: float
     found: bool
+
+    @classmethod
+    def not_found(
+        cls,
+        keypoints_obj: np.ndarray,
+        center_ref: np.ndarray,
+        spread: float = math.inf,
+    ) -> Estimate:
+        """The placeholder of an object that was not found: identity rotation at a centre.
+
+        Args:
+            keypoints_obj: (N, 3) object keypoints, object frame, metres, centre last.
+            center_ref: (3,) where the object's centre is placed, reference camera, metres
+                (the initial centre, or the prior depth on the optical axis).
+            spread: reported ``keypoint_spread`` of every keypoint, metres (inf: unknown).
+
+        Returns:
+            ``Estimate`` with confidence 0 and ``found=False``.
+
+        Example:
+            >>> kp = np.array([[0.1, 0, 0], [0.0, 0, 0]])
+            >>> e = Estimate.not_found(kp, np.array([0.0, 0, 0.6]))
+            >>> e.T_ref_obj[:3, 3].tolist(), e.found
+            ([0.0, 0.0, 0.6], False)
+        """
+        kp = np.asarray(keypoints_obj, np.float64)
+        t = np.asarray(center_ref, np.float64) - kp[-1]
+        T = make_transform(np.eye(3), t)
+        return cls(T, kp + t, np.full(len(kp), float(spread)), 0.0, False)
+
+
+class Reference(NamedTuple):
+    """A reference view as an estimator encoded it, reused for every query of an episode.
+
+    Attributes:
+        view: the reference view.
+        center_ref: (3,) initial estimate of the object's centre from the reference image
+            alone, reference camera frame, metres (the coarse volume's centre).
+        features: the estimator's own encoding (e.g. the network's features), opaque to
+            callers; None where an estimator keeps none.
+    """
+
+    view: View
+    center_ref: np.ndarray
+    features: Any = None
+
+
+@runtime_checkable
+class PoseEstimator(Protocol):
+    """What every estimator offers the env, the agents, the benchmarks and the evaluation.
+
+    Attributes:
+        kind: what it is, reported in the env's ``info["estimator_kind"]`` (e.g.
+            ``"two-view"``, ``"analytic-surrogate"``, ``"pvnet-monocular"``, ``"late-fusion"``).
+        object_model: the object it estimates (``keypoints`` (N, 3), ``diameter``, ...).
+        image_size: (W, H) of the images it works at (others are resized), or None for any.
+        prior_depth: depth of the initial centre when nothing better is known, metres.
+
+    Ground truth: a :class:`View` may carry it (``T_cam_obj``, ``visib_fract``, masks).
+    Learned estimators read only ``rgb`` and ``K``; the analytic surrogate documents that it
+    reads the ground truth and is labelled ``"analytic-surrogate"``.
+    """
+
+    kind: str
+    object_model: Any
+    image_size: tuple[int, int] | None
+    prior_depth: float
+
+    def encode_reference(self, ref: View) -> Reference:
+        """Encode the reference view once (features, initial centre)."""
+        ...
+
+    def estimate(
+        self,
+        ref: Reference,
+        query: View,
+        T_query_ref: np.ndarray,
+        *,
+        center: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Estimate:
+        """The object's pose in the reference camera from the reference and a query view.
+
+        Args:
+            ref: from :meth:`encode_reference`.
+            query: the query view (``rgb`` (H, W, 3) uint8 of the reference's size, ``K``).
+            T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
+            center: (3,) initial centre, reference camera, metres; None: ``ref.center_ref``.
+            rng: randomness for a stochastic estimator (the surrogate's noise); others
+                ignore it.
+        """
+        ...
 
 
 def same_object(a: object, b: object, atol: float = 1e-6) -> bool:

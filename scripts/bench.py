@@ -29,31 +29,35 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import datetime
-import json
-import math
-import os
-import platform
-import subprocess
 import sys
 import time
-import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch
+from bench_report import (  # format_value, COLUMNS: part of this module's face
+    COLUMNS,  # noqa: F401
+    Row,
+    Section,
+    format_table,
+    format_value,  # noqa: F401
+    run_section,
+    to_json,
+)
+
+from agents.benchmark import POLICY_ROWS, compare_policies, policy_env_kwargs
+from envs.benchmark import bench_render, bench_single_env
+from estimator import benchmark as est_bench
+from estimator.benchmark import ACCURACY_METHODS
+from estimator.io import atomic_write_text
+from estimator.loading import load_estimator
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling bench_* scripts
 
 SECTIONS = ("estimator", "accuracy", "env", "render", "agent")
-ACCURACY_METHODS = ("monocular", "late_fusion_svd", "ours_coarse", "ours")
-POLICY_ROWS = ("ppo", "best fixed", "random", "oracle")
-COLUMNS = ("section", "item", "metric", "value", "unit", "note")
 
 
 @dataclass(frozen=True)
@@ -126,67 +130,12 @@ class BenchConfig:
         return cls(**base)
 
 
-class Row(NamedTuple):
-    """One line of the table.
-
-    Attributes:
-        section: section name (:data:`SECTIONS`).
-        item: what is measured (a preset, a method, a policy...).
-        metric: which quantity.
-        value: the number, or None when skipped or failed.
-        unit: unit of ``value``.
-        note: context (checkpoint used, size, why skipped...).
-    """
-
-    section: str
-    item: str
-    metric: str
-    value: float | None
-    unit: str
-    note: str = ""
-
-
-class Section(NamedTuple):
-    """A section's rows and how long it took (``status``: ok, skipped or failed)."""
-
-    name: str
-    rows: list[Row]
-    elapsed_s: float
-    status: str
-    message: str = ""
-
-
 # ----------------------------------------------------------------------------- helpers
-
-
-def git_commit(repo: Path = REPO) -> str:
-    """``git rev-parse --short HEAD`` (``"unknown"`` outside a git checkout)."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
 
 
 def machine_info() -> dict[str, Any]:
     """Date, commit, CPU count, torch version and threads, Python, load average."""
-    return {
-        "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "commit": git_commit(),
-        "cpu_count": os.cpu_count(),
-        "machine": f"{platform.system()} {platform.machine()}",
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "torch_threads": torch.get_num_threads(),
-        "load_average": [round(x, 2) for x in os.getloadavg()],
-    }
+    return est_bench.machine_info(REPO)
 
 
 def _resolve(path: str) -> Path:
@@ -198,48 +147,23 @@ def _exists(path: str) -> bool:
     return path != "analytic" and _resolve(path).is_file()
 
 
+def _models_dir(config: BenchConfig) -> Path | None:
+    models = _resolve(config.data).parent / "models"
+    return models if models.is_dir() else None
+
+
 def _load_trained(config: BenchConfig):
     """The trained estimator of ``config.estimator`` (None when absent) and its label."""
     if not _exists(config.estimator):
         return None, f"no checkpoint at {config.estimator}"
-    from estimator.evaluate import load_estimator
-
-    models = _resolve(config.data).parent / "models"
-    est = load_estimator(_resolve(config.estimator), models if models.is_dir() else None)
+    est = load_estimator(_resolve(config.estimator), models_dir=_models_dir(config))
     return est, config.estimator
 
 
 def _untrained(preset: str):
-    from bench_estimator import make_model
-
     from envs.objects import builtin_object
 
-    return make_model(preset, None, builtin_object("mug"))
-
-
-def _pair(config: BenchConfig, rng: np.random.Generator, model) -> tuple[Any, ...]:
-    """(ref, query, K, T_query_ref, label): the first pair of ``data``, else random images."""
-    data = _resolve(config.data)
-    if data.is_dir():
-        from estimator import bop
-        from estimator.geometry import invert_transform
-
-        scenes = bop.list_scene_dirs(data)
-        if scenes:
-            views = bop.read_scene(scenes[0], load_depth=False)
-            if len(views) >= 2:
-                a, b = views[0], views[1]
-                T_qr = np.asarray(b.T_cam_world) @ invert_transform(np.asarray(a.T_cam_world))
-                return a.rgb, b.rgb, np.asarray(a.K), T_qr, f"pair {scenes[0].name}/0-1"
-    from bench_estimator import inputs
-
-    return (*inputs(model.config, rng), "random images")
-
-
-def _median_ms(fn: Callable[[], Any], reps: int, warmup: int = 2) -> float:
-    from bench_estimator import median_time
-
-    return 1e3 * median_time(fn, reps, warmup=warmup)
+    return est_bench.make_model(preset, builtin_object("mug"))
 
 
 # ----------------------------------------------------------------------------- sections
@@ -247,30 +171,27 @@ def _median_ms(fn: Callable[[], Any], reps: int, warmup: int = 2) -> float:
 
 def estimator_rows(config: BenchConfig, trained=None, trained_label: str = "") -> list[Row]:
     """Predict latency / FLOPs / GFLOP/s / % peak per preset; baseline latency (fast model)."""
-    from bench_estimator import bench_predict, matmul_peak
-
-    from estimator.baselines import LateFusionBaseline, MonocularBaseline
-
     rows: list[Row] = []
-    peak = matmul_peak(config.matmul_size, reps=5)
+    peak = est_bench.matmul_peak(config.matmul_size, reps=5)
     n = config.matmul_size
     rows.append(Row("estimator", "float32 matmul", "peak", peak, "GFLOP/s", f"{n}^3, median of 5"))
     rng = np.random.default_rng(0)
+    data = _resolve(config.data)
     fast_model = fast_pair = None
     for preset in config.presets:
         if preset == "fast" and trained is not None:
             model, weights = trained, f"weights {trained_label}"
         else:
             model, weights = _untrained(preset), "untrained weights"
-        ref, query, K, T, label = _pair(config, rng, model)
+        pair = est_bench.bench_pair(data, model.config, rng)
         reps = config.paper_reps if preset == "paper" else config.reps
         warmup = 1 if preset == "paper" else 2
-        b, _ = bench_predict(model, ref, query, K, T, reps, warmup=warmup)
+        b = est_bench.bench_predict(model, pair, reps, warmup=warmup)
         cfg = model.config
         grids = "x".join(map(str, cfg.coarse_shape))
         grids += f" + {'x'.join(map(str, model.fine_shape))}" if cfg.use_fine else ""
         note = (
-            f"{cfg.image_width}x{cfg.image_height}, grids {grids}, {weights}, {label}, "
+            f"{cfg.image_width}x{cfg.image_height}, grids {grids}, {weights}, {pair.label}, "
             f"median of {reps}"
         )
         gflops = b.flops / b.predict_s / 1e9
@@ -281,62 +202,44 @@ def estimator_rows(config: BenchConfig, trained=None, trained_label: str = "") -
             Row("estimator", preset, "of matmul peak", 100 * gflops / peak, "%", ""),
         ]
         if preset == "fast":
-            fast_model, fast_pair = model, (ref, query, K, T, label, weights)
+            fast_model, fast_pair = model, (pair, weights)
     if fast_model is None:
         fast_model = trained if trained is not None else _untrained("fast")
         weights = f"weights {trained_label}" if trained is not None else "untrained weights"
-        fast_pair = (*_pair(config, rng, fast_model), weights)
-    ref, query, K, T, label, weights = fast_pair
-    note = f"fast feature net, {weights}, {label}, median of {config.reps}"
-    for name, method in (
-        ("monocular", MonocularBaseline(fast_model, config.num_hypotheses, 0)),
-        ("late fusion", LateFusionBaseline(fast_model, "svd", config.num_hypotheses, 0)),
-    ):
-        ms = _median_ms(lambda m=method: m.predict(ref, query, K, T), config.reps)
-        rows.append(Row("estimator", name, "predict latency", ms, "ms", note))
+        fast_pair = (est_bench.bench_pair(data, fast_model.config, rng), weights)
+    pair, weights = fast_pair
+    note = f"fast feature net, {weights}, {pair.label}, median of {config.reps}"
+    latencies = est_bench.baseline_latencies(fast_model, pair, config.reps, config.num_hypotheses)
+    for name, seconds in latencies.items():
+        rows.append(Row("estimator", name, "predict latency", 1e3 * seconds, "ms", note))
     return rows
 
 
 def accuracy_rows(config: BenchConfig, trained=None, trained_label: str = "") -> list[Row]:
     """ADD(-S) < 0.1 d accuracy and median time per pair of each method on ``config.data``."""
-    from estimator.evaluate import EvalConfig, accuracy_table, evaluate_split
-
-    eval_cfg = EvalConfig(
-        methods=ACCURACY_METHODS,
-        max_pairs=config.pairs,
-        num_hypotheses=config.num_hypotheses,
-        progress=False,
+    acc = est_bench.accuracy(
+        trained, _resolve(config.data), config.pairs, config.num_hypotheses, ACCURACY_METHODS
     )
-    results, ds, indices = evaluate_split(trained, _resolve(config.data), eval_cfg)
-    table = accuracy_table(results, "bench")
-    acc = dict(zip(table.columns[1:], table.rows[0][1:], strict=True))
     split = Path(config.data).name
     rows = [
         Row(
             "accuracy",
             "pairs",
             "evaluated",
-            float(len(indices)),
+            float(acc.pairs),
             "pairs",
-            f"{split}: {len(indices)} of {len(ds)}, evenly spaced; {trained_label}",
+            f"{split}: {acc.pairs} of {acc.total}, evenly spaced; {trained_label}",
         )
     ]
     for m in ACCURACY_METHODS:
-        times = [r.time_s for r in results if r.method == m]
-        found = sum(r.found for r in results if r.method == m)
-        rows.append(
-            Row("accuracy", m, "ADD(-S) < 0.1d", float(acc[m]), "%", f"found {found}/{len(times)}")
-        )
-        rows.append(
-            Row("accuracy", m, "median time", 1e3 * float(np.median(times)), "ms", "per pair")
-        )
+        found = f"found {acc.found[m]}/{acc.pairs}"
+        rows.append(Row("accuracy", m, "ADD(-S) < 0.1d", acc.accuracy[m], "%", found))
+        rows.append(Row("accuracy", m, "median time", 1e3 * acc.median_s[m], "ms", "per pair"))
     return rows
 
 
 def env_rows(config: BenchConfig, trained=None, trained_label: str = "") -> list[Row]:
     """Single-env steps/s with the analytic surrogate and the fast estimator."""
-    from bench_env import bench_single
-
     fast = trained if trained is not None else _untrained("fast")
     weights = trained_label if trained is not None else "untrained weights"
     rows = []
@@ -344,8 +247,8 @@ def env_rows(config: BenchConfig, trained=None, trained_label: str = "") -> list
         ("analytic", config.env_steps, None, "surrogate"),
         ("fast", config.fast_env_steps, fast, weights),
     ):
-        r = bench_single(kind, steps, est, 1)
-        torch.set_num_threads(config.threads)  # bench_env sets 1 for its env
+        r = bench_single_env(kind, steps, est, 1)
+        torch.set_num_threads(config.threads)  # the env bench sets 1 for its env
         shares = ", ".join(f"{k} {v:.0f}%" for k, v in r.shares.items())
         rows.append(
             Row(
@@ -357,13 +260,11 @@ def env_rows(config: BenchConfig, trained=None, trained_label: str = "") -> list
 
 def render_rows(config: BenchConfig) -> list[Row]:
     """``TabletopScene`` rgb-only frames/s and full views/s per size (shadows, AA off)."""
-    from bench_render import bench
-
     from envs.scene import SceneConfig
 
     rows = []
     for w, h in config.render_sizes:
-        r = bench(
+        r = bench_render(
             "mug", SceneConfig(width=w, height=h), config.render_frames, config.render_views, 3
         )
         item = f"{w}x{h}"
@@ -376,72 +277,27 @@ def render_rows(config: BenchConfig) -> list[Row]:
 
 def _policy_env_kwargs(config: BenchConfig, trained) -> tuple[dict[str, Any] | None, str]:
     """The agent env's kwargs (the estimator the policy was trained with), or None + why."""
-    env_kwargs: dict[str, Any] = {"object": "mug"}
-    choice = config.policy_estimator
-    run_cfg = next(
-        (
-            p
-            for p in (
-                _resolve(config.policy).parent / "config.yaml",
-                _resolve(config.policy).parent.parent / "config.yaml",
-            )
-            if p.is_file()
-        ),
-        None,
+    return policy_env_kwargs(
+        config.policy,
+        config.policy_estimator,
+        default_estimator=config.estimator,
+        loaded=trained,
+        models_dir=_models_dir(config),
+        root=REPO,
     )
-    if run_cfg is not None:
-        from agents.train import load_config
-
-        env_kwargs = dict(load_config(run_cfg).env_kwargs)
-        env_kwargs.setdefault("object", "mug")
-    if choice == "auto":
-        choice = str(env_kwargs.get("estimator", config.estimator))
-    if choice == "analytic":
-        env_kwargs["estimator"] = "analytic"
-        return env_kwargs, "env estimator analytic"
-    if trained is not None and choice == config.estimator:
-        env_kwargs["estimator"] = trained
-        return env_kwargs, f"env estimator {choice}"
-    if not _exists(choice):
-        return None, f"the policy's estimator {choice} is missing"
-    from estimator.evaluate import load_estimator
-
-    models = _resolve(config.data).parent / "models"
-    env_kwargs["estimator"] = load_estimator(_resolve(choice), models if models.is_dir() else None)
-    return env_kwargs, f"env estimator {choice}"
 
 
 def agent_rows(config: BenchConfig, env_kwargs: dict[str, Any], label: str) -> list[Row]:
     """PPO vs best fixed vs random vs oracle on the same ``config.episodes`` seeded episodes."""
-    from stable_baselines3 import PPO
-
-    from agents.evaluate import evaluate
-    from agents.make_env import DEFAULT_ENV_ID, EVAL_SEED_OFFSET, make_env
-    from agents.policies import OraclePolicy, RandomPolicy, discrete_candidates, fixed_policies
-
-    env = make_env(DEFAULT_ENV_ID, seed=EVAL_SEED_OFFSET, **env_kwargs)()
-    fixed = fixed_policies(float(env.unwrapped.max_baseline))
-    oracle = OraclePolicy(discrete_candidates(env_kwargs), env_kwargs)
-    policies = {
-        "ppo": PPO.load(str(_resolve(config.policy)), device="cpu"),
-        **fixed,
-        "random": RandomPolicy(seed=0),
-        "oracle": oracle,
-    }
-    try:
-        ev = evaluate(policies, n_episodes=config.episodes, env=env)
-    finally:
-        env.close()
-        oracle.close()
+    cmp = compare_policies(_resolve(config.policy), env_kwargs, config.episodes)
     torch.set_num_threads(config.threads)  # PPO.load may change it
-    by_name = {s.policy: s for s in ev.summaries}
-    best = max((s for s in ev.summaries if s.policy in fixed), key=lambda s: s.mean_reward)
     notes = {
         "ppo": f"{config.policy}; {label}",
-        "best fixed": f"{best.policy} (best of {len(fixed)} by mean reward)",
+        "best fixed": f"{cmp.best_fixed} (best of {cmp.n_fixed} by mean reward)",
         "random": "uniform in [-1, 1]^3",
-        "oracle": f"ground truth: lowest ADD(-S) of {len(oracle.candidates_m)} candidates",
+        "oracle": f"ground truth: lowest ADD(-S) of {cmp.n_candidates} candidates",
     }
+    first = cmp.first_seed
     rows = [
         Row(
             "agent",
@@ -449,11 +305,11 @@ def agent_rows(config: BenchConfig, env_kwargs: dict[str, Any], label: str) -> l
             "per policy",
             float(config.episodes),
             "episodes",
-            f"seeds {EVAL_SEED_OFFSET}..{EVAL_SEED_OFFSET + config.episodes - 1}",
+            f"seeds {first}..{first + config.episodes - 1}",
         )
     ]
     for item in POLICY_ROWS:
-        s = best if item == "best fixed" else by_name[item]
+        s = cmp.summaries[item]
         rows += [
             Row("agent", item, "mean reward", s.mean_reward, "", notes[item]),
             Row("agent", item, "success", 100 * s.success_rate, "%", "ADD(-S) < 0.1d"),
@@ -495,24 +351,9 @@ def _run_section(
     config: BenchConfig, name: str, fn: Callable[[], list[Row]] | str, log: Callable[[str], None]
 ) -> Section:
     """Run one section (``fn`` a reason string: skip it); time it; never raise."""
-    t0 = time.perf_counter()
-    if isinstance(fn, str):
-        log(f"[{name}] SKIPPED: {fn}")
-        rows, status, message = _placeholder(config, name, f"skipped: {fn}"), "skipped", fn
-    else:
-        log(f"[{name}] running ...")
-        try:
-            rows, status, message = fn(), "ok", ""
-        except Exception as e:  # a benchmark reports every section it can
-            traceback.print_exc()
-            message = f"{type(e).__name__}: {e}"
-            rows, status = _placeholder(config, name, f"failed: {message}"), "failed"
-            log(f"[{name}] FAILED: {message}")
-    elapsed = time.perf_counter() - t0
+    section = run_section(name, fn, lambda note: _placeholder(config, name, note), log)
     torch.set_num_threads(config.threads)
-    rows.append(Row(name, "section", "elapsed", elapsed, "s", status))
-    log(f"[{name}] {status} in {elapsed:.1f} s")
-    return Section(name, rows, elapsed, status, message)
+    return section
 
 
 def run(config: BenchConfig, log: Callable[[str], None] = print) -> list[Section]:
@@ -554,71 +395,6 @@ def run(config: BenchConfig, log: Callable[[str], None] = print) -> list[Section
             else:
                 plan.append((name, lambda k=env_kwargs, w=why: agent_rows(config, k, w)))
     return [_run_section(config, name, fn, log) for name, fn in plan]
-
-
-# ----------------------------------------------------------------------------- output
-
-_FORMATS = {"%": "{:.1f}", "ms": "{:.1f}", "s": "{:.1f}", "GFLOP": "{:.3f}", "cm": "{:.2f}"}
-
-
-def format_value(value: float | None, unit: str) -> str:
-    """A value with its unit (``-`` when None)."""
-    if value is None:
-        return "-"
-    if not math.isfinite(value):
-        return str(value)
-    fmt = _FORMATS.get(unit, "{:.3f}" if unit == "" else "{:.1f}")
-    return fmt.format(value)
-
-
-def format_table(info: dict[str, Any], sections: Sequence[Section]) -> str:
-    """The header lines and one Markdown table of every row."""
-    header = [
-        f"stereopose bench: {info['date']}, commit {info['commit']}",
-        f"machine: {info['cpu_count']} CPUs ({info['machine']}), Python {info['python']}, "
-        f"torch {info['torch']}, threads={info['torch_threads']}, load average "
-        f"{', '.join(str(x) for x in info['load_average'])}",
-        f"command: {info.get('command', '')}",
-        "",
-        "| " + " | ".join(COLUMNS) + " |",
-        "|" + "---|" * len(COLUMNS),
-    ]
-    lines = [
-        f"| {r.section} | {r.item} | {r.metric} | {format_value(r.value, r.unit)} | {r.unit} "
-        f"| {r.note} |"
-        for s in sections
-        for r in s.rows
-    ]
-    return "\n".join(header + lines)
-
-
-def to_json(info: dict[str, Any], config: BenchConfig, sections: Sequence[Section]) -> str:
-    """The run as JSON (rows as objects; non-finite numbers as strings)."""
-
-    def clean(v: Any) -> Any:
-        return v if not isinstance(v, float) or math.isfinite(v) else str(v)
-
-    data = {
-        "meta": info,
-        "config": dataclasses.asdict(config),
-        "columns": list(COLUMNS),
-        "sections": {
-            s.name: {"status": s.status, "elapsed_s": s.elapsed_s, "message": s.message}
-            for s in sections
-        },
-        "rows": [{k: clean(v) for k, v in r._asdict().items()} for s in sections for r in s.rows],
-    }
-    return json.dumps(data, indent=1)
-
-
-def write_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temp file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -666,7 +442,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(format_table(info, sections))
     print(f"\ntotal {info['elapsed_s']:.1f} s")
-    out = write_atomic(_resolve(args.out), to_json(info, config, sections))
+    out = atomic_write_text(_resolve(args.out), to_json(info, config, sections))
     print(f"wrote {out}")
     return 1 if any(s.status == "failed" for s in sections) else 0
 

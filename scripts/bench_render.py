@@ -6,65 +6,16 @@ Usage:
 
 Prints one row per setting (shadows off / on, anti-aliasing off / on) at the given size.
 Cameras are sampled on the default cap around the target; scenes use the default
-distractor range, reset once per 10 views.
+distractor range, reset once per 10 views. The measurements are ``envs.benchmark``'s.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import time
-from typing import NamedTuple
 
-import numpy as np
-
-from envs.scene import SceneConfig, TabletopScene
-
-
-class BenchRow(NamedTuple):
-    """One measured setting."""
-
-    setting: str
-    rgb_fps: float  # rgb-only frames per second
-    full_vps: float  # rgb + depth + both masks, views per second
-    reset_ms: float  # mean TabletopScene.reset time, milliseconds
-    reset_ms_max: float  # slowest reset, milliseconds
-
-
-def bench(target: str, config: SceneConfig, frames: int, views: int, resets: int) -> BenchRow:
-    """Measure one scene configuration."""
-    with TabletopScene(target, config) as scene:
-        times = []
-        for seed in range(resets):
-            t0 = time.perf_counter()
-            scene.reset(seed)
-            times.append(time.perf_counter() - t0)
-        rng = np.random.default_rng(0)
-        scene.reset(0)
-        poses = [scene.sample_camera(rng) for _ in range(16)]
-        scene.render_rgb(poses[0])  # warm-up
-        t0 = time.perf_counter()
-        for i in range(frames):
-            scene.render_rgb(poses[i % len(poses)])
-        rgb_fps = frames / (time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        for i in range(views):
-            if i % 10 == 0:
-                scene.reset(1000 + i)
-                poses = [scene.sample_camera(rng) for _ in range(10)]
-            scene.render(poses[i % 10])
-        elapsed = time.perf_counter() - t0
-        n_resets = (views + 9) // 10
-        full_vps = views / max(elapsed - n_resets * float(np.mean(times)), 1e-9)
-    shadows = "on " if config.shadows else "off"
-    aa = "on " if config.antialias else "off"
-    return BenchRow(
-        f"shadows {shadows} aa {aa}",
-        rgb_fps,
-        full_vps,
-        1e3 * float(np.mean(times)),
-        1e3 * max(times),
-    )
+from envs.benchmark import bench_render
+from envs.scene import SceneConfig
 
 
 def main() -> None:
@@ -83,7 +34,7 @@ def main() -> None:
         config = SceneConfig(
             width=args.width, height=args.height, shadows=shadows, antialias=antialias
         )
-        rows.append(bench(args.object, config, args.frames, args.views, args.resets))
+        rows.append(bench_render(args.object, config, args.frames, args.views, args.resets))
 
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"TabletopScene({args.object!r}) at {args.width}x{args.height}; load average {load}")

@@ -14,19 +14,26 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+import envs  # noqa: F401  (sets MUJOCO_GL, registers the env ids)
+from estimator.io import atomic_write_bytes
 
-import envs  # noqa: E402, F401  (sets MUJOCO_GL, registers the env ids)
+REPO = Path(__file__).resolve().parents[1]
 
 DEMO_SEED_OFFSET = 20_000_000  # disjoint from training (0...) and evaluation (10_000_000...)
+
+
+def _write_png(path: Path, rgb: np.ndarray) -> None:
+    """Write an (H, W, 3) uint8 RGB image as a PNG, atomically."""
+    ok, png = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise RuntimeError(f"could not encode {path} as PNG")
+    atomic_write_bytes(path, png.tobytes())
 
 
 def _scene_picture(out: Path) -> None:
@@ -35,8 +42,8 @@ def _scene_picture(out: Path) -> None:
     scene = TabletopScene("mug")
     scene.reset(0)
     view = scene.render(scene.sample_camera(np.random.default_rng(0)))
-    cv2.imwrite(str(out), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR))
     scene.close()
+    _write_png(out, view.rgb)
     print(f"wrote {out} (a rendered scene; train and ship the models for the full demo)")
 
 
@@ -117,9 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{2 * args.episodes} episodes in {time.perf_counter() - t_start:.1f} s")
 
     picture = np.concatenate(rows, axis=0)
-    tmp = args.out.with_name(f".{args.out.name}.tmp.png")
-    cv2.imwrite(str(tmp), cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
-    tmp.replace(args.out)
+    _write_png(args.out, picture)
     print(
         f"wrote {args.out}: reference | PPO's query view | estimated model points, "
         "one row per episode"

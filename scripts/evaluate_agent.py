@@ -193,9 +193,7 @@ def main(argv: list[str] | None = None) -> None:
     for key in ("best_fixed", "ppo_gap_fraction"):
         if key in meta:
             print(f"{key}: {meta[key]}")
-    print(
-        f"{args.n_episodes} episodes x {len(names)} policies in {elapsed:.1f} s -> {json_path}"
-    )
+    print(f"{args.n_episodes} episodes x {len(names)} policies in {elapsed:.1f} s -> {json_path}")
 
     shown = {k: v for k, v in ev.records.items() if k in ("ppo", "random", "heuristic", "oracle")}
     if shown:

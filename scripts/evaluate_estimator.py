@@ -1,4 +1,4 @@
-"""Evaluate trained estimators and the paper's baselines on BOP splits (estimator/evaluate.py).
+"""Evaluate trained estimators and the paper's baselines on BOP splits (estimator/evaluation/).
 
 Usage:
     python scripts/evaluate_estimator.py --checkpoint runs/mug/estimator.pt \
@@ -12,11 +12,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from estimator.evaluate import METHODS, EvalConfig, run_evaluation  # noqa: E402
+from estimator.evaluation import METHODS, EvalConfig, run_evaluation
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -226,11 +226,22 @@ def fault_dataset(work: Path, kills: int, rng: random.Random) -> None:
 EST_STEPS, EST_CKPT = 60, 4
 
 
+def _tiny_bop_module():
+    """``tests/estimator/tiny_bop.py`` (the tiny synthetic BOP dataset), loaded from its file."""
+    import importlib.util
+
+    path = REPO / "tests" / "estimator" / "tiny_bop.py"
+    spec = importlib.util.spec_from_file_location("stereopose_tiny_bop", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _estimator_config(work: Path) -> Path:
-    sys.path.insert(0, str(REPO))
     import yaml
 
-    from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop
+    tiny_bop = _tiny_bop_module()
+    OBJ_ID, make_tiny_bop = tiny_bop.OBJ_ID, tiny_bop.make_tiny_bop
 
     root = work / "tinybop"
     if not (root / "models").exists():

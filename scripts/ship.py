@@ -15,13 +15,10 @@ import argparse
 import os
 import platform
 import shutil
-import sys
-import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from estimator import manifest  # noqa: E402
+from estimator import manifest
+from estimator.io import atomic_write
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,11 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         if not sep:
             p.error(f"--note: expected key=value, got {item!r}")
         extra[key] = value
-    args.dest.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=args.dest.parent, prefix=f".{args.dest.name}.", suffix=".tmp")
-    os.close(fd)
-    shutil.copyfile(args.source, tmp)
-    os.replace(tmp, args.dest)
+    with open(args.source, "rb") as src:
+        atomic_write(args.dest, lambda f: shutil.copyfileobj(src, f))
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.platform()}"
     entry = manifest.record(
         args.dest,

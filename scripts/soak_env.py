@@ -14,11 +14,10 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
-import os
 from pathlib import Path
 
 from agents.soak import DEFAULT_FAST_CHECKPOINT, SoakConfig, scene_churn, soak
+from estimator.io import atomic_write_json
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,13 +28,6 @@ def _to_jsonable(x):
     if isinstance(x, (list, tuple)):
         return [_to_jsonable(v) for v in x]
     return x
-
-
-def _write_json_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(payload, indent=1))
-    os.replace(tmp, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -96,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         payload["scene_churn"] = _to_jsonable(c)
     if args.json is not None:
-        _write_json_atomic(args.json, payload)
+        atomic_write_json(args.json, payload)
         print(f"wrote {args.json}")
     return 0
 

@@ -1,4 +1,4 @@
-"""Train the two-view estimator from a YAML config (see estimator/train.py).
+"""Train the two-view estimator from a YAML config (see estimator/training/).
 
 Usage:
     python scripts/train_estimator.py --config configs/estimator_fast.yaml [--resume] [k=v ...]
@@ -12,13 +12,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
 
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from estimator.train import load_config, train  # noqa: E402
+from estimator.training import load_config, train
 
 
 def parse_overrides(items: list[str]) -> dict:

@@ -196,3 +196,36 @@ def test_config_checks():
     assert (q.episodes, q.pairs, q.paper_reps) == (5, 60, 1)
     assert bench.format_value(None, "ms") == "-"
     assert bench.format_value(12.345, "%") == "12.3"
+
+
+def test_env_bench_counts_nested_estimator_calls_once():
+    from collections import defaultdict
+
+    from envs.benchmark import _timed
+
+    spent: dict[str, float] = defaultdict(float)
+    depth = [0]
+    inner = _timed(lambda: sum(range(10_000)), spent, "estimator", depth)
+    outer = _timed(lambda: inner() + inner(), spent, "estimator", depth)
+    outer()
+    assert depth == [0] and list(spent) == ["estimator"]
+    t_outer = spent["estimator"]
+    spent.clear()
+    inner()
+    assert 0 < spent["estimator"] < t_outer  # the outer call alone was counted, not 1 + 2 calls
+
+
+def test_estimator_bench_pair_reads_the_split(tmp_path):
+    from estimator import benchmark
+    from estimator.model import EstimatorConfig
+
+    cfg = EstimatorConfig.preset("tiny")
+    rng = np.random.default_rng(0)
+    random = benchmark.bench_pair(tmp_path / "missing", cfg, rng)
+    assert random.label == "random images"
+    assert random.ref.shape == (cfg.image_height, cfg.image_width, 3)
+    root = make_tiny_bop(tmp_path, n_train=0, n_test=1, n_views=2)
+    pair = benchmark.bench_pair(root / "occluded", cfg, rng)
+    assert pair.label.startswith("pair ") and pair.label.endswith("/0-1")
+    T = pair.T_query_ref
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)

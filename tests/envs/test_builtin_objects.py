@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from envs.objects import builtin_object, builtin_object_names
-from estimator.objects import MAX_HULL_VERTICES, distance_to_surface, rotations_about_axis
+from estimator.mesh import MAX_HULL_VERTICES, distance_to_surface, rotations_about_axis
 
 NAMES = builtin_object_names()
 

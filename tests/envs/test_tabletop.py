@@ -11,7 +11,8 @@ from gymnasium.error import ResetNeeded
 
 import envs  # noqa: F401  (registers the ids)
 from envs.scene import SceneConfig
-from envs.tabletop import TabletopDiscreteEnv, TabletopEnv, TabletopSequentialEnv
+from envs.tabletop import TabletopEnv
+from envs.variants import TabletopDiscreteEnv, TabletopSequentialEnv
 from estimator import metrics
 from estimator.geometry import (
     invert_transform,
@@ -123,7 +124,9 @@ def test_same_seed_same_rollout_different_seed_differs(env_id):
 # ----------------------------------------------------------------------------- vector envs
 # Workers start from a forkserver with the env modules preloaded (a plain fork would inherit
 # the parent's EGL context and can hang; spawn re-imports torch in every worker: slow).
-multiprocessing.set_forkserver_preload(["envs.tabletop", "tests.envs.test_tabletop"])
+multiprocessing.set_forkserver_preload(
+    ["envs.tabletop", "envs.variants", "tests.envs.test_tabletop"]
+)
 
 
 def test_sync_and_async_vector_envs():

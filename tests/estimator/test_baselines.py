@@ -120,3 +120,69 @@ def test_late_fusion_fails_on_points_behind_camera_and_bad_solver():
         late_fusion(uv, uv, K, np.eye(4), kp_obj, solver="ransac")
     with pytest.raises(ValueError, match="T_query_ref"):
         triangulate_keypoints(uv, uv, K, np.ones((4, 4)))
+
+
+def _tiny_views():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from tiny_bop import make_views, tiny_object
+
+    obj = tiny_object()
+    return obj, make_views(obj, 2, seed=0)
+
+
+@pytest.mark.parametrize("kind", ["pvnet-monocular", "late-fusion"])
+def test_baselines_implement_the_protocol(kind):
+    from estimator.baselines import LateFusionBaseline, MonocularBaseline
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.types import Estimate, Pair, PoseEstimator
+
+    obj, (ref_view, query_view) = _tiny_views()
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), obj).eval()
+    b = (
+        MonocularBaseline(est, 16)
+        if kind == "pvnet-monocular"
+        else LateFusionBaseline(est, "svd", 16)
+    )
+    assert isinstance(b, PoseEstimator) and b.kind == kind
+    assert b.image_size == est.image_size and b.prior_depth == est.prior_depth
+    pair = Pair.from_views(ref_view, query_view, obj.obj_id)
+    ref = b.encode_reference(ref_view)
+    assert ref.center_ref.shape == (3,) and ref.features is not None
+    out = b.estimate(ref, query_view, pair.T_query_ref)
+    assert isinstance(out, Estimate) and np.all(np.isfinite(out.T_ref_obj))
+    if not out.found:  # untrained: the placeholder sits at the initial centre
+        np.testing.assert_allclose(out.keypoints_ref[-1], ref.center_ref, atol=1e-9)
+    c = np.array([0.01, -0.02, 0.5])
+    again = b.estimate(ref, query_view, pair.T_query_ref, center=c)
+    if not again.found:
+        np.testing.assert_allclose(again.keypoints_ref[-1], c, atol=1e-9)
+    with pytest.raises(ValueError, match="center"):
+        b.estimate(ref, query_view, pair.T_query_ref, center=np.array([0.0, np.nan, 1.0]))
+    with pytest.raises(ValueError, match="T_query_ref"):
+        b.estimate(ref, query_view, np.ones((4, 4)))
+
+
+def test_late_fusion_checks_the_query_view():
+    import dataclasses
+
+    from estimator.baselines import LateFusionBaseline
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.types import Pair
+
+    obj, (ref_view, query_view) = _tiny_views()
+    b = LateFusionBaseline(TwoViewEstimator(EstimatorConfig.preset("tiny"), obj).eval(), "svd", 8)
+    T = Pair.from_views(ref_view, query_view).T_query_ref
+    ref = b.encode_reference(ref_view)
+    with pytest.raises(ValueError, match="query.K"):
+        b.estimate(ref, dataclasses.replace(query_view, K=query_view.K * [[2], [2], [1]]), T)
+    with pytest.raises(ValueError, match="query.rgb"):
+        b.estimate(ref, dataclasses.replace(query_view, rgb=query_view.rgb[:-2]), T)
+    with pytest.raises(ValueError, match="query.rgb"):
+        b.estimate(ref, dataclasses.replace(query_view, rgb=query_view.rgb.astype(float)), T)
+    with pytest.raises(ValueError, match="solver"):
+        LateFusionBaseline(b.estimator, "ransac")
+    with pytest.raises(ValueError, match="num_hypotheses"):
+        LateFusionBaseline(b.estimator, "svd", 0)

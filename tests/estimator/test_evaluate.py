@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from estimator import bop
-from estimator.evaluate import (
+from estimator.evaluation import (
     METHODS,
     EvalConfig,
     PairResult,

@@ -74,7 +74,11 @@ def test_eval_points_are_the_mesh_vertices():
 
     mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
     obj = SimpleNamespace(mesh=mesh, points=np.zeros((5, 3)), is_symmetric=True, diameter=0.1)
-    assert np.array_equal(metrics.eval_points(obj), np.asarray(mesh.vertices))
+    assert np.array_equal(metrics.eval_points(obj), np.unique(np.asarray(mesh.vertices), axis=0))
+    seam = SimpleNamespace(
+        mesh=SimpleNamespace(vertices=np.array([[0.0, 0, 1], [0, 0, 1], [1, 0, 0]]))
+    )
+    assert metrics.eval_points(seam).tolist() == [[0.0, 0, 1], [1, 0, 0]]  # a position counts once
     stored = SimpleNamespace(points=np.ones((5, 3)), is_symmetric=False, diameter=0.1)
     assert np.array_equal(metrics.eval_points(stored), np.ones((5, 3)))
     with pytest.raises(ValueError, match="diameter"):
@@ -222,3 +226,22 @@ def test_property_invariance_to_common_motion(pts, q1, t1, q2, t2, q3, t3):
         before = fn(T_est, T_gt, pts)
         after = fn(M @ T_est, M @ T_gt, pts)
         assert after == pytest.approx(before, abs=1e-9 * scale)
+
+
+def test_eval_points_match_the_written_bop_model(tmp_path):
+    # the toolkit scores on the .ply's vertices: ours must be the same set for a model we write
+    import trimesh
+
+    from estimator import bop
+    from estimator.objects import ObjectModel
+
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.04))
+    seams = trimesh.Trimesh(
+        box.vertices[box.faces].reshape(-1, 3), np.arange(36).reshape(12, 3), process=False
+    )
+    obj = ObjectModel.from_mesh(seams, name="box")  # 36 vertices, 8 positions
+    bop.write_models(tmp_path / "models", [obj], obj_ids=[3])
+    ply = trimesh.load(tmp_path / "models" / "obj_000003.ply", process=False)
+    raw = np.asarray(ply.vertices) / 1000.0  # what the toolkit's load_ply reads
+    assert len(raw) == 8
+    np.testing.assert_allclose(metrics.eval_points(obj), np.unique(raw, axis=0), atol=1e-9)

@@ -373,6 +373,7 @@ def test_load_rejects_truncated_and_foreign_files(tiny, tmp_path):
 
 def test_vertex_loss_equals_the_masked_mean_over_the_full_field(tiny):
     from estimator.features import vertex_field_target
+    from estimator.model.losses import view_losses
 
     cfg = tiny.config
     pairs, K = make_pairs(cfg, 2)
@@ -380,7 +381,7 @@ def test_vertex_loss_equals_the_masked_mean_over_the_full_field(tiny):
     with torch.no_grad():
         feats = tiny.feature_net(inp.ref_rgb)
         kp = geometry.transform_points(tgt.T_ref_obj, tiny.keypoints_obj.expand(2, -1, -1))
-        _, vertex = tiny._view_losses(feats, tgt.mask_ref, kp, inp.K)
+        _, vertex = view_losses(feats, tgt.mask_ref, kp, inp.K)
         uv, _ = geometry.project(kp, inp.K)
         target = vertex_field_target(uv, cfg.image_height, cfg.image_width)
         diff = torch.nn.functional.smooth_l1_loss(feats.vertex_field, target, reduction="none")

@@ -1,4 +1,4 @@
-"""Tests of estimator.objects: ObjectModel constructors, keypoints, units, symmetries, colours."""
+"""Tests of estimator.objects and estimator.mesh: constructors, keypoints, symmetries, colours."""
 
 from __future__ import annotations
 
@@ -10,18 +10,17 @@ import numpy as np
 import pytest
 import trimesh
 
-from estimator.objects import (
+from estimator.mesh import (
     MAX_HULL_VERTICES,
-    ObjectModel,
     bop_symmetries,
     convex_piece,
-    default_lmo_dir,
     distance_to_surface,
     farthest_point_sampling,
     kmeans,
     quantise_vertex_colors,
     rotations_about_axis,
 )
+from estimator.objects import ObjectModel, default_lmo_dir
 
 LMO = default_lmo_dir()
 needs_lmo = pytest.mark.skipif(

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.checkpoint import atomic_torch_save, capture_rng_state, restore_rng_state
 from estimator.model import TwoViewEstimator
-from estimator.train import TrainConfig, load_config, lr_factor, train
+from estimator.training import TrainConfig, load_config, lr_factor, train
+from estimator.training.checkpoints import atomic_torch_save, capture_rng_state, restore_rng_state
 
 sys.path.insert(0, str(Path(__file__).parent))
 from tiny_bop import OBJ_ID, make_tiny_bop  # noqa: E402

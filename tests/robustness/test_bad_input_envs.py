@@ -15,15 +15,15 @@ import torch
 import trimesh
 
 import envs  # noqa: F401 - registers the env ids
-from envs.analytic import center_from_mask
 from envs.camera import look_at
 from envs.dataset import render_dataset
 from envs.objects import builtin_object
 from envs.scene import SceneConfig, TabletopScene
 from envs.tabletop import TabletopEnv
+from estimator.analytic import center_from_mask
 from estimator.model import EstimatorConfig, TwoViewEstimator
 from estimator.objects import ObjectModel
-from estimator.train import TrainConfig, train
+from estimator.training import TrainConfig, train
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
@@ -122,13 +122,15 @@ def test_scene_fully_occluded_target_through_the_analytic_estimator(env):
     # visible fraction 0 in both views: found=False, finite placeholder pose
     est = env.estimator
     out = est.predict_analytic(
-        np.eye(4) + np.diag([0, 0, 0, 0]), np.eye(4), 0.0, 0.0, np.random.default_rng(0)
+        np.eye(4) + np.diag([0, 0, 0, 0]), np.eye(4), 0.0, 0.0, np.random.default_rng(0), K=env.K
     )
     assert not out.found and out.confidence == 0.0 and np.all(np.isfinite(out.T_ref_obj))
     with pytest.raises(ValueError, match="visib_ref: expected a visible fraction"):
-        est.predict_analytic(np.eye(4), np.eye(4), np.nan, 1.0, np.random.default_rng(0))
+        est.predict_analytic(np.eye(4), np.eye(4), np.nan, 1.0, np.random.default_rng(0), K=env.K)
     with pytest.raises(ValueError, match="T_query_ref: expected a finite rigid"):
-        est.predict_analytic(np.eye(4), np.full((4, 4), np.nan), 1.0, 1.0, np.random.default_rng(0))
+        est.predict_analytic(
+            np.eye(4), np.full((4, 4), np.nan), 1.0, 1.0, np.random.default_rng(0), K=env.K
+        )
 
 
 def test_env_estimator_checkpoint_for_another_object(tmp_path):

@@ -15,10 +15,11 @@ import torch
 import trimesh
 
 from estimator import bop, geometry, metrics, solver
-from estimator.checkpoint import atomic_torch_save, load_checkpoint
+from estimator.mesh import mesh_diameter
 from estimator.model import EstimatorConfig, TwoViewEstimator
-from estimator.objects import ObjectModel, mesh_diameter
-from estimator.train import TrainConfig, load_config
+from estimator.objects import ObjectModel
+from estimator.training import TrainConfig, load_config
+from estimator.training.checkpoints import atomic_torch_save, load_checkpoint
 from estimator.types import View
 
 torch.set_num_threads(1)

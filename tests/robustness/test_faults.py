@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from estimator import bop
-from estimator.checkpoint import atomic_torch_save, ensure_writable_dir
+from estimator.io import ensure_writable_dir
+from estimator.training.checkpoints import atomic_torch_save
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "scripts"))
@@ -54,19 +54,21 @@ def test_disk_full_during_checkpoint_keeps_the_previous_one(tmp_path, monkeypatc
 
 
 def test_disk_full_during_dataset_write_leaves_no_partial_file(tmp_path, monkeypatch):
-    import builtins
+    import os
 
-    real_open = builtins.open
+    from estimator import io
 
-    def full_open(file, mode="r", *a, **k):
-        f = real_open(file, mode, *a, **k)
-        if "w" in mode and str(file).endswith(".tmp"):
+    real_fdopen = os.fdopen
+
+    def full_fdopen(fd, mode="r", *a, **k):
+        f = real_fdopen(fd, mode, *a, **k)
+        if "w" in mode:
             f.write = _enospc
         return f
 
-    monkeypatch.setattr(builtins, "open", full_open)
+    monkeypatch.setattr(os, "fdopen", full_fdopen)
     with pytest.raises(OSError, match="No space left"):
-        bop._atomic_write_json(tmp_path / "scene_gt.json", {"0": []})
+        io.atomic_write_json(tmp_path / "scene_gt.json", {"0": []}, fsync=False)
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
 

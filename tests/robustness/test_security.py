@@ -13,7 +13,7 @@ import yaml
 
 from estimator import bop
 from estimator.objects import ObjectModel
-from estimator.train import load_config
+from estimator.training import load_config
 from estimator.types import View
 
 REPO = Path(__file__).resolve().parents[2]
@@ -37,8 +37,14 @@ def _kw(node: ast.Call, name: str):
 
 
 def test_sources_were_found():
-    names = {p.name for p in SOURCES}
-    assert {"model.py", "checkpoint.py", "bop.py", "train.py"} <= names
+    names = {str(p.relative_to(REPO)) for p in SOURCES}
+    expected = {
+        "estimator/model/checkpoint.py",
+        "estimator/training/checkpoints.py",
+        "estimator/bop/read.py",
+        "estimator/training/loop.py",
+    }
+    assert expected <= names
 
 
 def test_every_torch_load_uses_weights_only_true():

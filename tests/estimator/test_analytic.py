@@ -6,16 +6,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from envs.analytic import (
-    AnalyticConfig,
-    AnalyticStereoEstimator,
-    AnalyticTruth,
-    center_from_mask,
-)
 from envs.camera import intrinsics_from_fovy, look_at
 from envs.objects import builtin_object
 from estimator import metrics
+from estimator.analytic import AnalyticConfig, AnalyticStereoEstimator, center_from_mask
 from estimator.geometry import invert_transform, make_transform, transform_points, unproject
+from estimator.types import PoseEstimator, View
 
 K = intrinsics_from_fovy(45.0, 160, 120)
 TARGET = np.array([0.0, 0.0, 0.6])
@@ -144,24 +140,47 @@ def test_unseen_reference_is_not_found(mug):
     np.testing.assert_allclose(e.T_ref_obj[:3, 3], center)
 
 
-def test_predict_matches_predict_analytic_and_is_deterministic(mug):
-    est = AnalyticStereoEstimator(mug, K)
+def _views(T_gt, T_q, visib=(0.9, 0.8)):
+    """Reference and query Views carrying the ground truth the surrogate reads."""
     img = np.zeros((120, 160, 3), np.uint8)
+    mask = np.zeros((120, 160), bool)
+    mask[50:70, 70:90] = True
+    ref = View(img, K, np.eye(4), mask_visib=mask, T_cam_obj=T_gt, visib_fract=visib[0])
+    query = View(img, K, T_q, mask_visib=mask, T_cam_obj=T_q @ T_gt, visib_fract=visib[1])
+    return ref, query
+
+
+def test_estimate_matches_predict_analytic_and_is_deterministic(mug):
+    est = AnalyticStereoEstimator(mug, K)
+    assert isinstance(est, PoseEstimator) and est.kind == "analytic-surrogate"
     T_gt, T_q = _pose(5), _query(0.12)
-    a = est.predict(img, img, K, T_q, truth=AnalyticTruth(T_gt, 0.9, 0.8, np.random.default_rng(7)))
-    b = est.predict_analytic(T_gt, T_q, 0.9, 0.8, np.random.default_rng(7), K=K)
+    ref_view, query = _views(T_gt, T_q)
+    ref = est.encode_reference(ref_view)
+    assert ref.features is None
+    np.testing.assert_allclose(ref.center_ref, center_from_mask(ref_view.mask_visib, K, 0.6))
+    a = est.estimate(ref, query, T_q, rng=np.random.default_rng(7))
+    b = est.predict_analytic(
+        T_gt, T_q, 0.9, 0.8, np.random.default_rng(7), K=K, center=ref.center_ref
+    )
     np.testing.assert_array_equal(a.T_ref_obj, b.T_ref_obj)
     np.testing.assert_array_equal(a.keypoints_ref, b.keypoints_ref)
     assert a.confidence == b.confidence and a.found
     assert 0.0 <= a.confidence <= 1.0
-    assert est.encode_view(img) is None
 
 
 def test_bad_input(mug):
     est = AnalyticStereoEstimator(mug, K)
-    img = np.zeros((120, 160, 3), np.uint8)
-    with pytest.raises(ValueError, match="truth"):
-        est.predict(img, img, K, _query(0.1))
+    ref_view, query = _views(_pose(0), _query(0.1))
+    ref = est.encode_reference(ref_view)
+    with pytest.raises(ValueError, match="rng"):
+        est.estimate(ref, query, _query(0.1))
+    with pytest.raises(ValueError, match="ref.view.T_cam_obj"):
+        no_truth = View(ref_view.rgb, K, np.eye(4), mask_visib=ref_view.mask_visib)
+        est.estimate(
+            est.encode_reference(no_truth), query, _query(0.1), rng=np.random.default_rng()
+        )
+    with pytest.raises(ValueError, match="mask_visib"):
+        est.encode_reference(View(ref_view.rgb, K, np.eye(4)))
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="visib_query"):
         est.predict_analytic(_pose(0), _query(0.1), 1.0, 1.5, rng)

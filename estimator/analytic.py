@@ -1,7 +1,8 @@
-"""A SURROGATE stereo error model with the ``predict`` signature of ``TwoViewEstimator``.
+"""A SURROGATE stereo error model behind the ``PoseEstimator`` protocol of ``TwoViewEstimator``.
 
-``AnalyticStereoEstimator`` is **not an estimator**: it never looks at the pixels. It takes the
-ground-truth pose (passed explicitly through the ``truth`` keyword) and corrupts the
+``AnalyticStereoEstimator`` is **not an estimator**: it never looks at the pixels. It reads the
+ground truth that the views carry (``ref.T_cam_obj``, ``ref.visib_fract``,
+``query.visib_fract``, ``ref.mask_visib``: documented, not a side door) and corrupts the
 ground-truth 3D keypoints with the errors a two-view triangulating estimator would make,
 then fits a pose to the corrupted keypoints. It exists so that the active-perception envs can
 be tested and RL pipelines debugged in milliseconds per step, with an accuracy that genuinely
@@ -38,7 +39,7 @@ would report); neither uses the ground truth beyond what the error model itself 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -47,13 +48,12 @@ from estimator.geometry import (
     check_intrinsics,
     check_rigid,
     invert_transform,
-    make_transform,
     project,
     transform_points,
     unproject,
 )
 from estimator.solver import soft_ransac
-from estimator.types import Estimate
+from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
     from estimator.objects import ObjectModel
@@ -103,22 +103,6 @@ class AnalyticConfig:
                 raise ValueError(f"{name}: expected a number in [0, 1], got {value!r}")
 
 
-class AnalyticTruth(NamedTuple):
-    """The ground truth the surrogate needs (passed as ``predict(..., truth=...)``).
-
-    Attributes:
-        T_ref_obj: (4, 4) ground-truth object pose in the reference camera, metres.
-        visib_ref: visible fraction of the object in the reference view, [0, 1].
-        visib_query: visible fraction of the object in the query view, [0, 1].
-        rng: the random generator for the noise (the only source of randomness).
-    """
-
-    T_ref_obj: np.ndarray
-    visib_ref: float
-    visib_query: float
-    rng: np.random.Generator
-
-
 def center_from_mask(mask: np.ndarray, K: np.ndarray, prior_depth: float) -> np.ndarray | None:
     """Initial object centre: the mask centroid unprojected at a prior depth (no pose used).
 
@@ -149,13 +133,13 @@ def center_from_mask(mask: np.ndarray, K: np.ndarray, prior_depth: float) -> np.
 class AnalyticStereoEstimator:
     """SURROGATE two-view estimator: a documented error model around the ground truth.
 
-    Not an estimator (see the module docstring): ``predict`` needs ``truth=AnalyticTruth(...)``.
-    It shares ``predict``/``encode_view`` with ``TwoViewEstimator`` so the envs can swap them.
+    Not an estimator (see the module docstring): it implements the ``PoseEstimator`` protocol
+    on the ground truth that the views carry, so the envs can swap it for ``TwoViewEstimator``.
 
     Args:
         object_model: the target object (its ``keypoints`` (N, 3), object frame, metres, and
             ``diameter``, metres, are used).
-        K: (3, 3) default intrinsics of the images (``predict``'s ``K`` overrides it).
+        K: (3, 3) default intrinsics of :meth:`predict_analytic` (``estimate`` uses the views').
         config: the error model's parameters.
         prior_depth: depth at which an unknown centre is placed, metres.
     """
@@ -165,68 +149,91 @@ class AnalyticStereoEstimator:
     def __init__(
         self,
         object_model: ObjectModel,
-        K: np.ndarray,
+        K: np.ndarray | None = None,
         config: AnalyticConfig = AnalyticConfig(),  # noqa: B008 (frozen, immutable)
         prior_depth: float = 0.6,
     ) -> None:
-        check_intrinsics("K", np.asarray(K, float))
+        if K is not None:
+            check_intrinsics("K", np.asarray(K, float))
         if not (np.isfinite(prior_depth) and prior_depth > 0):
             raise ValueError(f"prior_depth: expected a positive depth in metres, got {prior_depth}")
         self.object_model = object_model
         self.keypoints_obj = np.array(object_model.keypoints, np.float64)  # (N, 3), writable copy
         self.diameter = float(object_model.diameter)
-        self.K = np.asarray(K, np.float64)
+        self.K = None if K is None else np.asarray(K, np.float64)
         self.config = config
         self.prior_depth = float(prior_depth)
 
-    def encode_view(self, rgb: np.ndarray) -> None:
-        """No features (API symmetry with ``TwoViewEstimator``); returns None."""
-        return None
+    image_size = None
+    """Any image size (only the query image's size is used, for the out-of-frame test)."""
 
-    def predict(
-        self,
-        ref_rgb: np.ndarray,
-        query_rgb: np.ndarray,
-        K: np.ndarray,
-        T_query_ref: np.ndarray,
-        center: np.ndarray | None = None,
-        ref_features: object = None,
-        *,
-        truth: AnalyticTruth | None = None,
-    ) -> Estimate:
-        """Surrogate estimate for a pair (the images' sizes only are used).
+    def encode_reference(self, ref: View) -> Reference:
+        """The initial centre from the reference view's rendered visible mask (no pose used).
 
         Args:
-            ref_rgb: (H, W, 3) uint8 reference image (unused but for its size).
-            query_rgb: (H, W, 3) uint8 query image (its size bounds the out-of-frame test).
-            K: (3, 3) intrinsics of both images.
+            ref: the reference view; its ``mask_visib`` (ground-truth render mask) is read.
+
+        Returns:
+            ``Reference`` with the mask centroid at the prior depth (on the optical axis when
+            the mask is empty).
+        """
+        if ref.mask_visib is None:
+            raise ValueError(
+                "ref.mask_visib: the analytic surrogate needs the rendered visible mask"
+            )
+        c = center_from_mask(ref.mask_visib, ref.K, self.prior_depth)
+        if c is None:  # nothing visible: on the optical axis at the prior depth
+            c = np.array([0.0, 0.0, self.prior_depth])
+        return Reference(ref, np.asarray(c, np.float64), None)
+
+    def estimate(
+        self,
+        ref: Reference,
+        query: View,
+        T_query_ref: np.ndarray,
+        *,
+        center: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Estimate:
+        """Surrogate estimate for a pair from the ground truth the views carry.
+
+        Args:
+            ref: from :meth:`encode_reference`; ``ref.view.T_cam_obj`` and
+                ``ref.view.visib_fract`` are required.
+            query: the query view; ``visib_fract`` is required, ``K`` and the image size
+                bound the out-of-frame test.
             T_query_ref: (4, 4) reference-camera to query-camera transform, metres.
-            center: (3,) initial centre in the reference frame, metres (placeholder pose when
-                the object is not found), or None for the prior depth on the optical axis.
-            ref_features: ignored.
-            truth: the ground truth the error model needs (required).
+            center: (3,) initial centre, reference frame, metres (the placeholder's position
+                when the object is unseen); None: ``ref.center_ref``.
+            rng: the random generator of the noise (required: the surrogate is stochastic).
 
         Returns:
             The surrogate ``Estimate`` in the reference camera frame.
         """
-        if truth is None:
-            raise ValueError(
-                "truth: AnalyticStereoEstimator is a surrogate error model and needs the "
-                "ground truth, e.g. predict(..., truth=AnalyticTruth(T_ref_obj, visib_ref, "
-                "visib_query, rng))"
+        missing = [
+            name
+            for name, v in (
+                ("ref.view.T_cam_obj", ref.view.T_cam_obj),
+                ("ref.view.visib_fract", ref.view.visib_fract),
+                ("query.visib_fract", query.visib_fract),
+                ("rng", rng),
             )
-        query_rgb = np.asarray(query_rgb)
-        if query_rgb.ndim != 3:
-            raise ValueError(f"query_rgb: expected shape (H, W, 3), got {query_rgb.shape}")
+            if v is None
+        ]
+        if missing:
+            raise ValueError(
+                f"{', '.join(missing)}: the analytic surrogate is an error model around the "
+                "ground truth and needs the views' ground truth and a random generator"
+            )
         return self.predict_analytic(
-            truth.T_ref_obj,
+            ref.view.T_cam_obj,
             T_query_ref,
-            truth.visib_ref,
-            truth.visib_query,
-            truth.rng,
-            K=K,
-            image_size=(query_rgb.shape[1], query_rgb.shape[0]),
-            center=center,
+            float(ref.view.visib_fract),
+            float(query.visib_fract),
+            rng,
+            K=query.K,
+            image_size=(query.width, query.height),
+            center=ref.center_ref if center is None else center,
         )
 
     def predict_analytic(
@@ -259,6 +266,8 @@ class AnalyticStereoEstimator:
         """
         cfg = self.config
         K = self.K if K is None else np.asarray(K, np.float64)
+        if K is None:
+            raise ValueError("K: expected (3, 3) intrinsics (none given here or at construction)")
         check_intrinsics("K", K)
         check_rigid("T_ref_obj_gt", np.asarray(T_ref_obj_gt, float))
         check_rigid("T_query_ref", np.asarray(T_query_ref, float))
@@ -273,9 +282,7 @@ class AnalyticStereoEstimator:
 
         if visib_ref < cfg.min_visib:
             c = np.array([0.0, 0.0, self.prior_depth]) if center is None else np.asarray(center)
-            T = make_transform(np.eye(3), np.asarray(c, np.float64))
-            kp = transform_points(T, self.keypoints_obj)
-            return Estimate(T, kp, np.full(n, cfg.outlier_sigma * d), 0.0, False)
+            return Estimate.not_found(self.keypoints_obj, c, spread=cfg.outlier_sigma * d)
 
         kp_gt = transform_points(np.asarray(T_ref_obj_gt, np.float64), self.keypoints_obj)  # (N, 3)
         T_ref_query = invert_transform(np.asarray(T_query_ref, np.float64))

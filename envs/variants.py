@@ -1,0 +1,119 @@
+"""Variants of ``TabletopEnv``: several moves with a stop signal, and discrete candidate moves.
+
+Each overrides only the pieces the base env exposes (``_make_action_space``, ``_parse_action``,
+``_get_rew``, ``_is_terminal``); settings, observation and ``info`` are the base env's (see
+``envs.tabletop``). Registered as ``StereoPose/TabletopSequential-v0`` (``max_episode_steps=4``)
+and ``StereoPose/TabletopDiscrete-v0`` in ``envs/__init__.py``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from envs.tabletop import MoveResult, TabletopEnv
+
+
+class TabletopSequentialEnv(TabletopEnv):
+    """Up to ``max_steps`` moves with a stop signal; the estimator runs at every move.
+
+    Action: ``Box(-1, 1, (4,), float32)``: components 0-2 are the ABSOLUTE displacement of the
+    query camera from the reference camera centre (reference frame, times ``max_baseline``,
+    clipped), as in ``TabletopEnv``; component 3 > 0 means stop: the episode terminates with
+    reward 0 and the current estimate stands (a stop before the first move is ignored and the
+    displacement is applied). The estimator always runs on (reference, current view).
+
+    Reward: the improvement of ``success + dense`` over the previous estimate (the floor
+    ``0 - dense_cap`` before the first one) minus ``move_cost * travel_m`` (travel from the
+    previous camera centre); so the episode return is the last estimate's score plus
+    ``dense_cap`` minus the total move cost. ``info["reward_success"]`` and
+    ``info["reward_dense"]`` are the two improvements.
+
+    Args:
+        max_steps: moves after which the episode is truncated (also set by the registered
+            ``max_episode_steps``; give both when changing it).
+        **kwargs: the ``TabletopEnv`` settings.
+    """
+
+    def __init__(self, max_steps: int = 4, **kwargs: Any) -> None:
+        if (
+            isinstance(max_steps, bool)
+            or not isinstance(max_steps, (int, np.integer))
+            or max_steps < 1
+        ):
+            raise ValueError(f"max_steps: expected an int >= 1, got {max_steps!r}")
+        self.max_steps = int(max_steps)
+        super().__init__(**kwargs)
+
+    def _make_action_space(self) -> spaces.Space:
+        return spaces.Box(-1.0, 1.0, (4,), np.float32)
+
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        a = self._box_action(action, 4)
+        return a[:3] * self.max_baseline, bool(a[3] > 0)
+
+    def _get_rew(self, res: MoveResult, prev: MoveResult | None) -> tuple[float, dict[str, float]]:
+        success, dense = self._score(res)
+        success_prev, dense_prev = self._score(prev)
+        terms = {
+            "reward_success": success - success_prev,
+            "reward_dense": dense - dense_prev,
+            "reward_move": -self.move_cost * res.travel_m,
+        }
+        return float(sum(terms.values())), terms
+
+    def _is_terminal(self, n_moves: int) -> tuple[bool, bool]:
+        return False, n_moves >= self.max_steps
+
+
+class TabletopDiscreteEnv(TabletopEnv):
+    """``TabletopEnv`` with ``Discrete(K)`` actions over fixed candidate displacements.
+
+    The candidates are 8 directions in the reference image plane (angles 0, 45, ..., 315
+    degrees from the camera's +x axis towards +y, i.e. right, down-right, down, ...) times the
+    magnitudes ``magnitudes x max_baseline`` (default fractions (1/6, 1/3, 2/3, 1): 0.05, 0.1,
+    0.2 and 0.3 m), direction-major: action ``i`` is direction ``i // len(magnitudes)`` at
+    magnitude ``i % len(magnitudes)``. ``candidate_displacements`` is the (K, 3) table in
+    metres (reference camera frame). An action outside ``[0, K)`` raises ``ValueError``.
+
+    Args:
+        magnitudes: fractions of ``max_baseline`` in (0, 1].
+        num_directions: directions in the image plane.
+        **kwargs: the ``TabletopEnv`` settings.
+    """
+
+    def __init__(
+        self,
+        magnitudes: tuple[float, ...] = (1 / 6, 1 / 3, 2 / 3, 1.0),
+        num_directions: int = 8,
+        **kwargs: Any,
+    ) -> None:
+        mags = np.asarray(magnitudes, np.float64)
+        if mags.ndim != 1 or mags.size == 0 or np.any(~(mags > 0)) or np.any(mags > 1):
+            raise ValueError(f"magnitudes: expected fractions in (0, 1], got {magnitudes!r}")
+        if num_directions < 1:
+            raise ValueError(f"num_directions: expected >= 1, got {num_directions!r}")
+        self._magnitudes = mags
+        self._num_directions = int(num_directions)
+        super().__init__(**kwargs)
+        angles = 2.0 * np.pi * np.arange(self._num_directions) / self._num_directions
+        dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)  # (D, 3)
+        self.candidate_displacements = (
+            dirs[:, None, :] * (mags * self.max_baseline)[None, :, None]
+        ).reshape(-1, 3)  # (K, 3) metres, reference camera frame
+
+    def _make_action_space(self) -> spaces.Space:
+        return spaces.Discrete(self._num_directions * len(self._magnitudes))
+
+    def _parse_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        a = np.asarray(action)
+        if a.shape != () or not np.issubdtype(a.dtype, np.integer) or a.dtype == np.bool_:
+            raise ValueError(
+                f"action: expected an integer in [0, {self.action_space.n}), got {action!r}"
+            )
+        i = int(a)
+        if not 0 <= i < self.action_space.n:
+            raise ValueError(f"action: expected an integer in [0, {self.action_space.n}), got {i}")
+        return self.candidate_displacements[i].copy(), False

@@ -1,0 +1,167 @@
+"""What the PVNet baselines share: the wrapped estimator's feature net, input checks, voting.
+
+Both baselines (:class:`~estimator.baselines.monocular.MonocularBaseline`,
+:class:`~estimator.baselines.late_fusion.LateFusionBaseline`) implement the ``PoseEstimator``
+protocol of ``estimator.types`` over a trained ``TwoViewEstimator``: the reference is encoded
+by the estimator's own ``encode_reference`` (its features and its initial centre, the
+predicted mask's centroid at the prior depth), so every method of the evaluation starts from
+the same features. A failure (empty mask, PnP or triangulation failing) gives
+``Estimate.not_found`` at the initial centre, never NaN.
+
+Conventions: pixels (u, v) with the origin at the top-left pixel centre; OpenCV camera frame;
+metres; ``T_a_b`` maps points in frame b to frame a.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from estimator.baselines.voting import VoteResult, vote_keypoints_2d
+from estimator.geometry import check_intrinsics, check_rigid, scale_intrinsics
+from estimator.imaging import as_array, check_rgb
+from estimator.types import Estimate, Reference, View
+
+if TYPE_CHECKING:
+    from estimator.features import ViewFeatures
+    from estimator.model import TwoViewEstimator
+
+__all__ = ["FeatureBaseline"]
+
+
+class FeatureBaseline:
+    """Shared plumbing of the baselines: encode with the estimator's feature net, then vote.
+
+    Args:
+        estimator: a trained ``TwoViewEstimator``; only its feature net (segmentation and
+            vector-field heads), its initial centre and its object are used.
+        num_hypotheses: voting hypotheses per keypoint.
+        seed: voting seed, reused on every call (deterministic estimates).
+
+    Attributes:
+        kind: the protocol's label (set by the subclasses).
+        keypoints_obj: (N, 3) float64 object keypoints, object frame, metres, centre last.
+    """
+
+    kind = "pvnet"
+
+    def __init__(self, estimator: TwoViewEstimator, num_hypotheses: int = 128, seed: int = 0):
+        if int(num_hypotheses) < 1:
+            raise ValueError(f"num_hypotheses: expected >= 1, got {num_hypotheses}")
+        self.estimator = estimator
+        self.num_hypotheses = int(num_hypotheses)
+        self.seed = int(seed)
+        kp = estimator.keypoints_obj
+        kp = kp.detach().cpu().numpy() if isinstance(kp, torch.Tensor) else np.asarray(kp)
+        self.keypoints_obj = np.asarray(kp, dtype=np.float64)
+
+    # ------------------------------------------------------------------ PoseEstimator
+
+    @property
+    def object_model(self) -> Any:
+        """The wrapped estimator's object."""
+        return self.estimator.object_model
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(W, H) the feature net works at (other images are resized by the estimator)."""
+        return tuple(self.estimator.image_size)
+
+    @property
+    def prior_depth(self) -> float:
+        """Depth of the initial centre, metres (the wrapped estimator's)."""
+        return float(self.estimator.prior_depth)
+
+    def encode_reference(self, ref: View) -> Reference:
+        """Encode the reference view with the wrapped estimator (features, initial centre).
+
+        Args:
+            ref: the reference view (``rgb`` (H, W, 3) uint8 of any size, ``K`` of it).
+
+        Returns:
+            The estimator's ``Reference``: ``features`` are its ``ViewFeatures`` at the config
+            size, ``center_ref`` (3,) the predicted mask's centroid at the prior depth.
+        """
+        return self.estimator.encode_reference(ref)
+
+    def predict(
+        self,
+        ref_rgb: np.ndarray,
+        query_rgb: np.ndarray,
+        K: np.ndarray,
+        T_query_ref: np.ndarray,
+    ) -> Estimate:
+        """The numpy form: :meth:`encode_reference` + ``estimate`` on two images.
+
+        Args:
+            ref_rgb: (H, W, 3) uint8 reference image (any size).
+            query_rgb: (H, W, 3) uint8 query image of the same size and intrinsics.
+            K: (3, 3) intrinsics of both images.
+            T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
+
+        Returns:
+            Estimate in the reference camera.
+        """
+        K = as_array(K, "K").astype(np.float64)
+        eye = np.eye(4)
+        ref = self.encode_reference(View(check_rgb("ref_rgb", ref_rgb), K, eye))
+        return self.estimate(ref, View(check_rgb("query_rgb", query_rgb), K, eye), T_query_ref)
+
+    def estimate(
+        self,
+        ref: Reference,
+        query: View,
+        T_query_ref: np.ndarray,
+        *,
+        center: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Estimate:
+        """The pose in the reference camera (implemented by the subclasses)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ shared steps
+
+    def _check(
+        self, ref: Reference, T_query_ref: np.ndarray, center: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Checked (reference image, its (3, 3) K, (4, 4) T_query_ref); checks ``center``."""
+        rgb = check_rgb("ref.view.rgb", ref.view.rgb)
+        K = as_array(ref.view.K, "ref.view.K").astype(np.float64)
+        check_intrinsics("ref.view.K", K)
+        T_query_ref = as_array(T_query_ref, "T_query_ref").astype(np.float64)
+        check_rigid("T_query_ref", T_query_ref)
+        if center is not None:
+            c = as_array(center, "center").astype(np.float64)
+            if c.shape != (3,) or not np.all(np.isfinite(c)):
+                raise ValueError(f"center: expected a finite (3,) point, got {center!r}")
+        return rgb, K, T_query_ref
+
+    def _not_found(self, ref: Reference, center: np.ndarray | None) -> Estimate:
+        """``Estimate.not_found`` at ``center`` (None: the reference's initial centre)."""
+        c = ref.center_ref if center is None else center
+        return Estimate.not_found(self.keypoints_obj, np.asarray(c, np.float64))
+
+    def _vote(
+        self, features: ViewFeatures, K: np.ndarray, image_shape: tuple[int, ...]
+    ) -> tuple[VoteResult, np.ndarray]:
+        """Voted 2D keypoints of one encoded image and the intrinsics of the field they are in.
+
+        Args:
+            features: the image's ``ViewFeatures`` (batch 1, config size).
+            K: (3, 3) intrinsics of the image as given (``image_shape``).
+            image_shape: (h, w, ...) of the image as given.
+
+        Returns:
+            (VoteResult in pixels of the vector field, (3, 3) intrinsics of the field).
+        """
+        h, w = image_shape[:2]
+        W, H = self.image_size
+        K_img = K if (w, h) == (W, H) else scale_intrinsics(K, W / w, H / h)
+        fh, fw = features.vertex_field.shape[-2:]
+        K_field = K_img if (fw, fh) == (W, H) else scale_intrinsics(K_img, fw / W, fh / H)
+        vote = vote_keypoints_2d(
+            features.seg_logits[0], features.vertex_field[0], self.num_hypotheses, seed=self.seed
+        )
+        return vote, K_field

@@ -1,0 +1,43 @@
+"""The settings of an evaluation run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from estimator.evaluation.methods import METHODS
+
+__all__ = ["EvalConfig"]
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Settings of an evaluation run."""
+
+    methods: tuple[str, ...] = METHODS
+    """Methods to run (names from :data:`~estimator.evaluation.methods.METHODS`)."""
+    k: float = 0.1
+    """Success threshold: ADD(-S) < k * diameter."""
+    max_pairs: int = 0
+    """At most this many pairs per split (evenly spaced); 0: all."""
+    num_hypotheses: int = 128
+    """Voting hypotheses per keypoint of the baselines."""
+    seed: int = 0
+    """Seed of the baselines' RANSAC voting."""
+    occlusion_edges: tuple[float, ...] = (0, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100)
+    """Bin edges of the invisible-surface percentage (Fig. 4)."""
+    baseline_edges: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
+    """Bin edges of the camera baseline, metres."""
+    num_hard_cases: int = 4
+    """Pairs shown in Fig. 5 (the least visible ones)."""
+    skip_bad: bool = False
+    """Skip corrupt or missing images with a counted warning instead of failing."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "methods", tuple(self.methods))
+        bad = sorted(set(self.methods) - set(METHODS))
+        if bad or not self.methods:
+            raise ValueError(
+                f"methods: expected a non-empty subset of {METHODS}, got {bad or '()'}"
+            )

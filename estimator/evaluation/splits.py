@@ -1,0 +1,174 @@
+"""The BOP split folders an evaluation reads: their objects, models, render info and pairs.
+
+Pairs are indexed from the JSONs by ``estimator.data.PairDataset`` (adjacent views of a
+scene, relative pose from the cameras' world poses or the object's two poses) and their
+pixels read by ``estimator.bop.load_view`` as ``View`` objects at their
+native size: uint8 ``rgb`` and its ``K``; each estimator resizes what it needs itself.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from estimator import bop
+from estimator.data import PairDataset
+from estimator.objects import ObjectModel
+from estimator.types import Pair
+
+__all__ = [
+    "BAD_INPUT",
+    "SplitPairs",
+    "check_split_object",
+    "dataset_obj_ids",
+    "index_split",
+    "load_pair",
+    "models_dir_for",
+    "read_render_info",
+]
+
+BAD_INPUT = (bop.BopFormatError, FileNotFoundError, OSError)
+"""What a corrupt or missing file raises (skipped with ``skip_bad``)."""
+
+
+@dataclass(frozen=True)
+class SplitPairs:
+    """The pairs of one split that an evaluation drew from (``len``: the number indexed).
+
+    Attributes:
+        split_dir: the BOP split folder.
+        obj_id: the target's BOP object id.
+        index: the pairs' metadata (``PairDataset.pairs``: ``ref`` and ``query``
+            ``bop.ViewMeta``, ``T_query_ref`` (4, 4) float64), no pixels.
+        num_skipped: corrupt or missing files skipped (``skip_bad``): scenes whose JSONs
+            failed plus pairs whose images failed.
+    """
+
+    split_dir: Path
+    obj_id: int
+    index: list
+    num_skipped: int = 0
+
+    def __len__(self) -> int:
+        """The number of indexed pairs."""
+        return len(self.index)
+
+    def pair(self, i: int) -> Pair:
+        """Pair ``i`` with its pixels (see :func:`load_pair`)."""
+        return load_pair(self.index[i], self.obj_id)
+
+
+def index_split(split_dir: str | Path, obj_id: int, skip_bad: bool = False) -> SplitPairs:
+    """Index the adjacent-view pairs of one object in a split (JSONs only).
+
+    Args:
+        split_dir: a BOP split folder.
+        obj_id: the target's BOP object id.
+        skip_bad: skip scenes with corrupt JSONs with a counted warning instead of failing.
+
+    Returns:
+        SplitPairs with ``num_skipped`` the scenes skipped.
+    """
+    with warnings.catch_warnings():
+        if skip_bad:
+            warnings.simplefilter("always")
+        ds = PairDataset([split_dir], int(obj_id), skip_bad=skip_bad)
+    return SplitPairs(Path(split_dir), int(obj_id), ds.pairs, ds.num_skipped)
+
+
+def load_pair(entry: Any, obj_id: int) -> Pair:
+    """Read a pair's two views (no depth) at their native size.
+
+    Args:
+        entry: one of ``SplitPairs.index``.
+        obj_id: the target's BOP object id.
+
+    Returns:
+        ``Pair(ref, query, T_query_ref, T_ref_obj, obj_id)``.
+
+    Raises:
+        bop.BopFormatError, OSError: on a corrupt or missing image (the message names it).
+    """
+    ref = bop.load_view(entry.ref, load_depth=False)
+    query = bop.load_view(entry.query, load_depth=False)
+    return Pair(ref, query, entry.T_query_ref, entry.ref.T_cam_obj, int(obj_id))
+
+
+def read_render_info(split_dir: str | Path) -> dict[str, Any] | None:
+    """How a rendered split was made (``render_info.json``: base seed, scene seeds, settings).
+
+    Returns:
+        The recorded dict, or None for a split without the file (real data, or rendered
+        before the file was written).
+    """
+    p = Path(split_dir) / bop.RENDER_INFO
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise bop.BopFormatError(f"{p}: corrupt JSON ({e})") from e
+
+
+def dataset_obj_ids(split_dir: str | Path) -> set[int]:
+    """Object ids annotated in a BOP split (or scene) folder's ``scene_gt.json`` files."""
+    ids: set[int] = set()
+    for scene in bop.list_scene_dirs(split_dir):
+        p = scene / "scene_gt.json"
+        if not p.is_file():
+            continue
+        try:
+            gt = json.loads(p.read_text())
+        except json.JSONDecodeError as e:
+            raise bop.BopFormatError(f"{p}: corrupt JSON ({e})") from e
+        for entries in gt.values():
+            ids.update(int(e["obj_id"]) for e in entries)
+    return ids
+
+
+def models_dir_for(split_dir: str | Path) -> Path | None:
+    """The BOP models folder next to (or inside) a split folder, or None."""
+    split_dir = Path(split_dir)
+    for cand in (split_dir.parent / "models", split_dir / "models"):
+        if (cand / "models_info.json").is_file():
+            return cand
+    return None
+
+
+def check_split_object(estimator: Any, split_dir: str | Path) -> Any:
+    """The object used for the metrics: the split's model of the estimator's object.
+
+    Args:
+        estimator: an estimator with ``object_model`` (``obj_id``, ``name``, ``diameter``).
+        split_dir: a BOP split folder.
+
+    Returns:
+        The ``ObjectModel`` from the split's models folder, or the estimator's own object
+        when the split has none.
+
+    Raises:
+        ValueError: when the split does not annotate the object, or its model has another
+            diameter.
+    """
+    split_dir = Path(split_dir)
+    obj_id = int(estimator.object_model.obj_id)
+    ids = dataset_obj_ids(split_dir)
+    if obj_id not in ids:
+        raise ValueError(
+            f"checkpoint: the estimator is for obj_id {obj_id} "
+            f"({estimator.object_model.name!r}), but {split_dir} annotates obj_ids {sorted(ids)}"
+        )
+    models = models_dir_for(split_dir)
+    if models is None:
+        return estimator.object_model
+    obj = ObjectModel.from_bop(models, obj_id)
+    diameter = float(estimator.object_model.diameter)
+    if abs(float(obj.diameter) - diameter) > 1e-3:
+        raise ValueError(
+            f"checkpoint: obj_id {obj_id} has diameter {diameter:.4f} m in the "
+            f"checkpoint but {obj.diameter:.4f} m in {models} (a different object?)"
+        )
+    return obj

@@ -1,0 +1,89 @@
+"""Images at the numpy boundary: checks and the one resize that rescales ``K`` with the image.
+
+Conventions: ``rgb`` (H, W, 3) uint8; masks (H, W) bool; ``K`` (3, 3) of the image it goes
+with; pixel centres at integer coordinates (``geometry.scale_intrinsics``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from estimator.geometry import scale_intrinsics
+
+__all__ = ["as_array", "check_rgb", "resize_mask", "resize_rgb", "resize_with_K"]
+
+
+def as_array(x: Any, name: str) -> np.ndarray:
+    """``np.asarray(x)``, or a ``ValueError`` naming the argument when that fails."""
+    try:
+        return np.asarray(x)
+    except Exception as e:  # noqa: BLE001 - any conversion failure is a bad argument
+        raise ValueError(f"{name}: expected an array, got {type(x).__name__}") from e
+
+
+def check_rgb(name: str, rgb: Any) -> np.ndarray:
+    """An (H, W, 3) uint8 image of at least 2x2 pixels, or a ``ValueError`` naming ``name``."""
+    a = as_array(rgb, name)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"{name}: expected an (H, W, 3) uint8 image, got shape {a.shape}")
+    if a.dtype != np.uint8:
+        raise ValueError(f"{name}: expected dtype uint8, got {a.dtype}")
+    if a.shape[0] < 2 or a.shape[1] < 2:
+        raise ValueError(f"{name}: expected an image of at least 2x2 pixels, got {a.shape}")
+    return a
+
+
+def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an image to ``size`` = (W, H): area averaging when it shrinks, else bilinear.
+
+    Args:
+        rgb: (h, w, 3) image.
+        size: (W, H) in pixels.
+
+    Returns:
+        (H, W, 3) image; ``rgb`` itself when it already has that size.
+    """
+    W, H = size
+    h, w = rgb.shape[:2]
+    if (w, h) == (W, H):
+        return rgb
+    shrink = w > W or h > H
+    interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+    return cv2.resize(np.ascontiguousarray(rgb), (W, H), interpolation=interp)
+
+
+def resize_mask(mask: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize a bool mask to ``size`` = (W, H) by nearest neighbour."""
+    W, H = size
+    if mask.shape[:2] == (H, W):
+        return mask
+    return cv2.resize(mask.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
+
+
+def resize_with_K(
+    rgb: np.ndarray, K: np.ndarray, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resize an image and rescale its intrinsics with it (the one place both change).
+
+    Args:
+        rgb: (h, w, 3) image.
+        K: (3, 3) intrinsics of ``rgb``.
+        size: (W, H) in pixels.
+
+    Returns:
+        ((H, W, 3) image, (3, 3) intrinsics of it).
+
+    Example:
+        >>> K = np.array([[100.0, 0, 49.5], [0, 100.0, 39.5], [0, 0, 1]])
+        >>> img, K2 = resize_with_K(np.zeros((80, 100, 3), np.uint8), K, (50, 40))
+        >>> img.shape, K2[0].tolist()
+        ((40, 50, 3), [50.0, 0.0, 24.5])
+    """
+    W, H = size
+    h, w = rgb.shape[:2]
+    if (w, h) == (W, H):
+        return rgb, np.asarray(K, np.float64)
+    return resize_rgb(rgb, size), scale_intrinsics(np.asarray(K, np.float64), W / w, H / h)

@@ -1,0 +1,190 @@
+"""``EstimatorConfig``: every setting of the two-view estimator, and its named presets.
+
+Sizes are in pixels or cells, lengths in metres. The soft-inlier defaults ``gamma1`` and
+``gamma2`` are :data:`estimator.solver.GAMMA1` and :data:`estimator.solver.GAMMA2`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
+
+from estimator.solver import GAMMA1, GAMMA2
+
+__all__ = ["EstimatorConfig"]
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Every setting of the estimator (sizes in pixels, lengths in metres)."""
+
+    image_width: int = 160
+    """W of the network input, pixels; ``predict`` resizes any image to it."""
+    image_height: int = 120
+    """H of the network input, pixels."""
+    prior_depth: float = 0.6
+    """Depth (metres) at which the mask centroid is unprojected: the dataset's mean object depth."""
+    num_keypoints: int = 9
+    """N keypoints per object (8 FPS + centre), must match the object's keypoints."""
+
+    feature_width: int = 16
+    """Channels of the first ResNet stage (64 = ResNet-18)."""
+    feature_blocks: tuple[int, int, int, int] = (2, 2, 2, 2)
+    """BasicBlocks per ResNet stage ((2, 2, 2, 2) = ResNet-18)."""
+    feature_output_stride: int = 8
+    """Output stride of the encoder, 8 (PVNet) or 16."""
+    quarter_channels: int = 16
+    """C_q, channels of the quarter-resolution features sampled into the volume."""
+    full_channels: int = 16
+    """C_f, channels of the full-resolution features sampled into the volume."""
+
+    coarse_shape: tuple[int, int, int] = (16, 16, 16)
+    """(D, H, W) cells of the coarse grid (along the reference camera's z, y, x)."""
+    coarse_spacing: float = 0.03
+    """Coarse cell edge, metres (the grid spans ``coarse_shape * coarse_spacing``)."""
+    use_fine: bool = True
+    """Run the fine level; False gives the coarse-only ablation."""
+    fine_range_factor: float = 1.5
+    """Edge of the fine cube = ``fine_range_factor * diameter`` (metres)."""
+    fine_shape: tuple[int, int, int] | None = (16, 16, 16)
+    """Fine cells; None: ``ceil(range / fine_spacing)`` per axis for the object."""
+    fine_spacing: float | None = None
+    """Fine cell edge, metres; None: ``range / fine_shape`` (one of the two must be None)."""
+    coarse_sigma_cells: float = 1.0
+    """Std of the coarse Gaussian target heatmaps, in coarse cells."""
+    fine_sigma_cells: float = 1.0
+    """Std of the fine Gaussian target heatmaps, in fine cells."""
+    head_hidden: int = 32
+    """Channels of the hidden 3D conv layers of the keypoint heads."""
+    coarse_head_layers: int = 3
+    """Conv3d + BN + ReLU layers of the coarse head (the paper: 3)."""
+    fine_head_layers: int = 2
+    """Conv3d + BN + ReLU layers of the fine head (the paper: one fewer)."""
+    fill_value: float = 0.0
+    """Feature value of cells projecting outside an image or behind a camera."""
+
+    solver: str = "soft_ransac"
+    """Pose from the keypoints: "soft_ransac" (paper) or "svd" (all keypoints, ablation)."""
+    gamma1: float = GAMMA1
+    """Soft-inlier sharpness, 1/metres: ``sigmoid(gamma1 * (gamma2 - d))``."""
+    gamma2: float = GAMMA2
+    """Soft-inlier distance threshold, metres."""
+
+    beta1: float = 1.0
+    """Weight of the pose loss (per level)."""
+    beta2: float = 10.0
+    """Weight of the smooth-L1 keypoint loss (per level; keypoints in metres)."""
+    beta3: float = 1.0
+    """Weight of the KL heatmap loss (per level)."""
+    alpha: float = 0.1
+    """Weight of the rotation term ``|R_hat R^T - I|_F`` inside the pose loss."""
+    keypoint_l1_beta: float = 0.01
+    """Smooth-L1 transition of the keypoint loss, metres."""
+    seg_weight: float = 1.0
+    """Weight of the segmentation BCE (both views)."""
+    vertex_weight: float = 1.0
+    """Weight of PVNet's vector-field smooth-L1 inside the mask (both views)."""
+    min_mask_pixels: int = 8
+    """``predict`` reports ``found=False`` when fewer reference pixels have p > 0.5."""
+
+    PRESETS: ClassVar[tuple[str, ...]] = ("paper", "fast", "tiny")
+
+    def __post_init__(self) -> None:
+        for name in ("image_width", "image_height", "num_keypoints", "feature_width"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected a positive int, got {getattr(self, name)}")
+        for name in ("prior_depth", "coarse_spacing", "fine_range_factor", "gamma1"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a positive value, got {getattr(self, name)}")
+        if len(self.coarse_shape) != 3 or min(self.coarse_shape) < 1:
+            raise ValueError(f"coarse_shape: expected (D, H, W) positive, got {self.coarse_shape}")
+        if (self.fine_shape is None) == (self.fine_spacing is None):
+            raise ValueError(
+                "fine_shape, fine_spacing: expected exactly one to be None, got "
+                f"{self.fine_shape}, {self.fine_spacing}"
+            )
+        if self.solver not in ("soft_ransac", "svd"):
+            raise ValueError(f"solver: expected 'soft_ransac' or 'svd', got {self.solver!r}")
+        if self.fine_head_layers < 1 or self.coarse_head_layers < 1:
+            raise ValueError("coarse_head_layers, fine_head_layers: expected >= 1")
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> EstimatorConfig:
+        """A named configuration, optionally with fields replaced.
+
+        Args:
+            name: "paper" (640x480, ResNet-18 width, coarse 1 cm over a 0.6 m cube = 60^3,
+                fine 0.5 cm over ``1.5 * diameter``), "fast" (sized for a 2-core CPU: 160x120,
+                coarse 16^3 at 3 cm (a 0.48 m cube: 3.4x fewer cells than 24^3 at 2.5 cm, so a
+                training step is affordable on the CPU), fine 16^3 over ``1.5 * diameter``,
+                16-channel features)
+                or "tiny" (64x48, 8^3 grids; for tests).
+            **overrides: fields to replace.
+
+        Returns:
+            The config.
+        """
+        if name == "paper":
+            base = cls(
+                image_width=640,
+                image_height=480,
+                feature_width=64,
+                quarter_channels=64,
+                full_channels=32,
+                coarse_shape=(60, 60, 60),
+                coarse_spacing=0.01,
+                fine_shape=None,
+                fine_spacing=0.005,
+                head_hidden=32,
+                gamma2=0.01,
+            )
+        elif name == "fast":
+            base = cls()
+        elif name == "tiny":
+            base = cls(
+                image_width=64,
+                image_height=48,
+                feature_width=8,
+                feature_blocks=(1, 1, 1, 1),
+                quarter_channels=8,
+                full_channels=8,
+                coarse_shape=(8, 8, 8),
+                coarse_spacing=0.05,
+                fine_shape=(8, 8, 8),
+                head_hidden=8,
+                min_mask_pixels=2,
+            )
+        else:
+            raise ValueError(f"name: expected one of {cls.PRESETS}, got {name!r}")
+        return dataclasses.replace(base, **overrides)
+
+    def fine_grid(self, diameter: float) -> tuple[tuple[int, int, int], float]:
+        """Shape and spacing of the fine grid for an object.
+
+        Args:
+            diameter: the object's diameter, metres.
+
+        Returns:
+            ((D, H, W), spacing in metres) covering ``fine_range_factor * diameter`` per axis.
+        """
+        extent = self.fine_range_factor * diameter
+        if self.fine_spacing is None:
+            shape = tuple(int(s) for s in self.fine_shape)
+            return shape, extent / max(shape)
+        n = max(2, math.ceil(extent / self.fine_spacing - 1e-6))  # no extra cell from rounding
+        return (n, n, n), float(self.fine_spacing)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of the fields (tuples as lists) for checkpoints."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EstimatorConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"config: unknown fields {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})

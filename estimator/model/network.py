@@ -1,0 +1,353 @@
+"""``TwoViewEstimator``: the paper's coarse-to-fine two-view estimator (Section III).
+
+Pipeline of :meth:`TwoViewEstimator.forward` (identical in train and eval mode; only BatchNorm
+differs):
+
+1. ``FeatureNet`` on both images -> full/quarter features, segmentation, vector field.
+2. Initial centre: the centroid of the predicted reference mask (pixels weighted by
+   ``relu(p - 0.5)``, detached), unprojected at ``config.prior_depth``; or ``center_ref`` when
+   the caller gives one (training may pass the ground-truth centre jittered by a few cm so
+   the coarse level sees the object while the segmentation is still untrained).
+3. Coarse volume (``config.coarse_shape`` cells of ``config.coarse_spacing``) around the centre,
+   3D head -> per-keypoint log-probabilities -> soft-argmax keypoints -> solver.
+4. Fine volume around the coarse estimate's object centre (``T_ref_obj`` applied to the
+   object's centre keypoint, detached), range ``config.fine_range_factor * diameter``, a head
+   with one conv layer fewer -> keypoints -> solver.
+
+The losses are in :mod:`estimator.model.losses`, the numpy boundary (``predict``, the
+``PoseEstimator`` protocol) in :mod:`estimator.model.inference`, the exported file in
+:mod:`estimator.model.checkpoint`; the methods here are thin calls into them.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from estimator import geometry, keypoints, solver, volume
+from estimator.features import FeatureNet, ViewFeatures
+from estimator.model import checkpoint, inference, losses
+from estimator.model.config import EstimatorConfig
+from estimator.model.records import (
+    EstimatorInput,
+    EstimatorOutput,
+    EstimatorTargets,
+    LevelOutput,
+    LossTerms,
+)
+from estimator.types import Estimate, Reference, View
+
+__all__ = ["TwoViewEstimator"]
+
+
+class TwoViewEstimator(nn.Module):
+    """The two-view geometric-volume pose estimator for one object.
+
+    Args:
+        config: the settings.
+        object_model: an ``ObjectModel`` (or anything with ``name``, ``obj_id``, ``keypoints``
+            (N, 3) metres, ``points`` (M, 3), ``diameter``, ``symmetries`` (S, 4, 4),
+            ``is_symmetric``).
+    """
+
+    def __init__(self, config: EstimatorConfig, object_model: Any):
+        super().__init__()
+        kp = np.array(object_model.keypoints, dtype=np.float64)  # a writable copy
+        if kp.shape != (config.num_keypoints, 3):
+            raise ValueError(
+                f"object_model.keypoints: expected ({config.num_keypoints}, 3), got {kp.shape}"
+            )
+        self.config = config
+        self.object_model = object_model
+        self.diameter = float(object_model.diameter)
+        self.register_buffer("keypoints_obj", torch.as_tensor(kp, dtype=torch.float32))
+        sym = np.array(object_model.symmetries, dtype=np.float64).reshape(-1, 4, 4)
+        self.register_buffer("symmetries", torch.as_tensor(sym, dtype=torch.float32))
+        self.feature_net = FeatureNet(
+            num_keypoints=config.num_keypoints,
+            width=config.feature_width,
+            blocks=tuple(config.feature_blocks),
+            output_stride=config.feature_output_stride,
+            quarter_channels=config.quarter_channels,
+            full_channels=config.full_channels,
+        )
+        per_view = config.full_channels + config.quarter_channels + 1  # features + mask
+        self.coarse_head = keypoints.KeypointHead(
+            2 * per_view, config.num_keypoints, config.head_hidden, config.coarse_head_layers
+        )
+        self.fine_shape, self.fine_spacing = config.fine_grid(self.diameter)
+        self.fine_head = (
+            keypoints.KeypointHead(
+                2 * per_view, config.num_keypoints, config.head_hidden, config.fine_head_layers
+            )
+            if config.use_fine
+            else None
+        )
+        for head in (self.coarse_head, self.fine_head):  # NDHWC: oneDNN's layout, no reorders
+            if head is not None:
+                head.to(memory_format=torch.channels_last_3d)
+
+    kind = "two-view"
+    """The estimator's label in the env's ``info["estimator_kind"]``."""
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(W, H) of the network input, pixels."""
+        return self.config.image_width, self.config.image_height
+
+    @property
+    def prior_depth(self) -> float:
+        """Depth of the initial centre (mask centroid unprojected at it), metres."""
+        return float(self.config.prior_depth)
+
+    # ------------------------------------------------------------------ forward
+
+    def initial_center(self, seg_logits: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+        """Centroid of the predicted mask unprojected at the prior depth (no gradient).
+
+        Pixels are weighted by ``relu(sigmoid(logit) - 0.5)``, so background pixels below
+        0.5 do not pull the centroid; with an empty mask the principal point is used.
+
+        Args:
+            seg_logits: (B, 1, H, W) segmentation logits of the reference view.
+            K: (B, 3, 3) intrinsics at that size.
+
+        Returns:
+            center_ref: (B, 3) reference camera frame, metres.
+        """
+        with torch.no_grad():
+            B, _, H, W = seg_logits.shape
+            w = (torch.sigmoid(seg_logits[:, 0].float()) - 0.5).clamp_min(0)  # (B, H, W)
+            v, u = torch.meshgrid(
+                torch.arange(H, dtype=w.dtype, device=w.device),
+                torch.arange(W, dtype=w.dtype, device=w.device),
+                indexing="ij",
+            )
+            total = w.sum((1, 2))  # (B,)
+            uc = (w * u).sum((1, 2)) / total.clamp_min(1e-6)  # (B,)
+            vc = (w * v).sum((1, 2)) / total.clamp_min(1e-6)  # (B,)
+            empty = total < 1e-6
+            uc = torch.where(empty, K[:, 0, 2].to(w.dtype), uc)
+            vc = torch.where(empty, K[:, 1, 2].to(w.dtype), vc)
+            uv = torch.stack([uc, vc], -1)[:, None].to(K.dtype)  # (B, 1, 2)
+            depth = torch.full_like(uv[..., 0], self.config.prior_depth)  # (B, 1)
+            return geometry.unproject(uv, depth, K)[:, 0]  # (B, 3)
+
+    def _head(self, head: nn.Module, vol: torch.Tensor) -> torch.Tensor:
+        # PyTorch's CPU conv3d picks its slow native kernel instead of oneDNN when
+        # N * C_in * D * H <= 20480 (ConvParams::use_mkldnn), e.g. batch 1 with 32 channels on
+        # 24^3 cells; a batch of 2 takes oneDNN and is ~2.5x faster in total (measured, 1 thread:
+        # 116 ms -> 43 ms for the 24^3 coarse head). Duplicating the sample changes no result
+        # (eval BN uses running stats; train BN sees the same mean and variance), only the kernel.
+        vol = vol.contiguous(memory_format=torch.channels_last_3d)  # layout only
+        B, _, D, H, _ = vol.shape
+        if B == 1 and vol.device.type == "cpu":
+            c_min = min(m.in_channels for m in head.modules() if isinstance(m, nn.Conv3d))
+            if c_min * D * H <= 20480:
+                return head(vol.expand(2, -1, -1, -1, -1))[:1]
+        return head(vol)
+
+    def _soft_inliers(self, T_ref_obj: torch.Tensor, keypoints_ref: torch.Tensor) -> torch.Tensor:
+        """Soft inlier count (B,) in [0, N] of poses (B, 4, 4) against keypoints (B, N, 3)."""
+        kp_obj = self.keypoints_obj.to(T_ref_obj.dtype).expand(T_ref_obj.shape[0], -1, -1)
+        c = self.config
+        return solver.soft_inlier_count(
+            T_ref_obj[:, None], keypoints_ref, kp_obj, c.gamma1, c.gamma2
+        )[:, 0]  # (B,)
+
+    def _level(
+        self,
+        head: nn.Module,
+        center_ref: torch.Tensor,
+        shape: tuple[int, int, int],
+        spacing: float,
+        views: list,
+    ) -> LevelOutput:
+        cells = volume.make_grid(center_ref, shape, spacing)  # (B, D, H, W, 3)
+        vol = volume.build_volume(views, self.image_size, cells, self.config.fill_value)
+        log_probs = self._head(head, vol)  # (B, N, D, H, W)
+        kps, spread = keypoints.soft_argmax(log_probs, cells)  # (B, N, 3), (B, N)
+        kp_obj = self.keypoints_obj.to(kps.dtype).expand(kps.shape[0], -1, -1)  # (B, N, 3)
+        if self.config.solver == "soft_ransac":
+            sol = solver.soft_ransac(kps, kp_obj, self.config.gamma1, self.config.gamma2)
+        else:
+            T = solver.svd_pose(kps, kp_obj)  # (B, 4, 4)
+            inl = self._soft_inliers(T, kps)  # (B,)
+            ones = inl.new_ones(inl.shape[0], 1)
+            sol = solver.SolverOutput(T, T[:, None], inl[:, None], ones, inl)
+        return LevelOutput(cells, log_probs, kps, spread, sol, float(spacing))
+
+    def forward(self, batch: EstimatorInput) -> EstimatorOutput:
+        """Coarse-to-fine estimate for a batch of pairs at the config size.
+
+        Args:
+            batch: the input (see :class:`EstimatorInput`).
+
+        Returns:
+            EstimatorOutput with every intermediate the losses need.
+        """
+        B = batch.ref_rgb.shape[0]
+        H, W = self.config.image_height, self.config.image_width
+        for name in ("ref_rgb", "query_rgb"):
+            x = getattr(batch, name)
+            if tuple(x.shape) != (B, 3, H, W):
+                raise ValueError(f"batch.{name}: expected ({B}, 3, {H}, {W}), got {tuple(x.shape)}")
+        feats = self.feature_net(torch.cat([batch.ref_rgb, batch.query_rgb], 0))
+        ref = ViewFeatures(*(f[:B] for f in feats))
+        query = ViewFeatures(*(f[B:] for f in feats))
+        return self.forward_features(ref, query, batch.K, batch.T_query_ref, batch.center_ref)
+
+    def forward_features(
+        self,
+        ref: ViewFeatures,
+        query: ViewFeatures,
+        K: torch.Tensor,
+        T_query_ref: torch.Tensor,
+        center_ref: torch.Tensor | None = None,
+    ) -> EstimatorOutput:
+        """The 3D part of :meth:`forward` on already computed features (same arguments)."""
+        B = K.shape[0]
+        eye = torch.eye(4, dtype=K.dtype, device=K.device).expand(B, 4, 4)
+        views = [
+            ([ref.full, ref.quarter, torch.sigmoid(ref.seg_logits)], K, eye),
+            ([query.full, query.quarter, torch.sigmoid(query.seg_logits)], K, T_query_ref),
+        ]
+        center = self.initial_center(ref.seg_logits, K) if center_ref is None else center_ref
+        center = center.to(K.dtype)
+        coarse = self._level(
+            self.coarse_head,
+            center,
+            tuple(self.config.coarse_shape),
+            self.config.coarse_spacing,
+            views,
+        )
+        fine = None
+        T_final = coarse.solver.T_ref_obj
+        if self.fine_head is not None:
+            c_obj = self.keypoints_obj[-1].to(K.dtype).expand(B, 1, 3)  # (B, 1, 3)
+            fine_center = geometry.transform_points(T_final.detach(), c_obj)[:, 0]  # (B, 3)
+            fine = self._level(
+                self.fine_head, fine_center, self.fine_shape, self.fine_spacing, views
+            )
+            T_final = fine.solver.T_ref_obj
+        return EstimatorOutput(ref, query, center, coarse, fine, T_final, K, T_query_ref)
+
+    def loss(self, outputs: EstimatorOutput, targets: EstimatorTargets) -> LossTerms:
+        """The paper's joint loss (see :func:`estimator.model.losses.joint_loss`).
+
+        Args:
+            outputs: from :meth:`forward`.
+            targets: ground truth at the config size.
+
+        Returns:
+            LossTerms (scalars).
+        """
+        return losses.joint_loss(self.config, self.keypoints_obj, self.symmetries, outputs, targets)
+
+    # ------------------------------------------------------------------ numpy boundary
+
+    def predict(
+        self,
+        ref_rgb: np.ndarray,
+        query_rgb: np.ndarray,
+        K: np.ndarray,
+        T_query_ref: np.ndarray,
+        center: np.ndarray | None = None,
+        ref_features: ViewFeatures | None = None,
+    ) -> Estimate:
+        """Estimate the object pose in the reference camera from two images.
+
+        See :func:`estimator.model.inference.predict` (same arguments after ``self``).
+
+        Args:
+            ref_rgb: (H, W, 3) uint8 reference image (any size; resized to the config size).
+            query_rgb: (H, W, 3) uint8 query image of the same size.
+            K: (3, 3) intrinsics of those images.
+            T_query_ref: (4, 4) rigid reference-to-query camera transform, metres (baseline
+                > 1 mm).
+            center: (3,) initial centre in the reference camera, metres, or None (mask
+                centroid at the prior depth).
+            ref_features: ``encode_view(ref_rgb)`` computed before, or None.
+
+        Returns:
+            Estimate; ``found=False`` when the predicted reference mask is empty or the
+            result is not finite.
+
+        Raises:
+            ValueError: naming the argument, on a bad image, K, T_query_ref or center.
+        """
+        return inference.predict(self, ref_rgb, query_rgb, K, T_query_ref, center, ref_features)
+
+    def encode_view(self, rgb: np.ndarray) -> ViewFeatures:
+        """Features of one (H, W, 3) uint8 image (see ``inference.encode_view``)."""
+        return inference.encode_view(self, rgb)
+
+    def confidence(self, out: EstimatorOutput) -> torch.Tensor:
+        """(B,) confidences in [0, 1] (see :func:`estimator.model.inference.confidence`)."""
+        return inference.confidence(self, out)
+
+    # ------------------------------------------------------------------ PoseEstimator
+
+    def encode_reference(self, ref: View) -> Reference:
+        """Features and initial centre of a reference view (see ``inference.encode_reference``)."""
+        return inference.encode_reference(self, ref)
+
+    def estimate(
+        self,
+        ref: Reference,
+        query: View,
+        T_query_ref: np.ndarray,
+        *,
+        center: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> Estimate:
+        """:meth:`predict` on an encoded reference and a query view (the protocol's form).
+
+        Args:
+            ref: from :meth:`encode_reference`.
+            query: the query view, same image size and ``K`` as the reference.
+            T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
+            center: (3,) initial centre, reference camera, metres; None: ``ref.center_ref``.
+            rng: unused (the network is deterministic).
+
+        Returns:
+            Estimate (see :meth:`predict`).
+        """
+        return inference.estimate(self, ref, query, T_query_ref, center)
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the exported file atomically (see :func:`estimator.model.checkpoint.save`).
+
+        Args:
+            path: destination file; ``torch.load(path, weights_only=True)`` reads it.
+        """
+        checkpoint.save(self, path)
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike,
+        object_model: Any = None,
+        map_location: str | torch.device = "cpu",
+    ) -> TwoViewEstimator:
+        """Rebuild an estimator from :meth:`save`'s file (read with ``weights_only=True``).
+
+        Args:
+            path: the checkpoint.
+            object_model: the object to use; must match the stored keypoints and diameter.
+                None: a ``StoredObject`` built from the stored arrays.
+            map_location: device for the weights.
+
+        Returns:
+            The estimator in eval mode.
+
+        Raises:
+            ValueError: for a missing, truncated or foreign file, or a mismatching object.
+        """
+        return checkpoint.load(cls, path, object_model, map_location)

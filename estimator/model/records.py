@@ -1,0 +1,155 @@
+"""The records the estimator passes: its batched input and output, targets, loss terms.
+
+``EstimatorInput`` / ``EstimatorTargets`` are what the training loader builds, ``LevelOutput``
+and ``EstimatorOutput`` what :meth:`TwoViewEstimator.forward` returns, ``LossTerms`` what
+:meth:`TwoViewEstimator.loss` returns, and ``StoredObject`` the object a checkpoint keeps.
+Conventions: metres, the reference camera's OpenCV frame, ``T_a_b`` maps frame b to frame a.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from estimator.features import ViewFeatures
+
+__all__ = [
+    "EstimatorInput",
+    "EstimatorOutput",
+    "EstimatorTargets",
+    "LevelOutput",
+    "LossTerms",
+    "StoredObject",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class StoredObject:
+    """The part of an ``ObjectModel`` a checkpoint keeps (a stand-in when no model is given).
+
+    Attributes:
+        name: object name.
+        obj_id: BOP object id.
+        keypoints: (N, 3) float64 keypoints, object frame, metres (centre last).
+        points: (M, 3) float64 model points, object frame, metres (possibly subsampled).
+        diameter: metres.
+        symmetries: (S, 4, 4) float64 symmetry transforms, identity first.
+        is_symmetric: whether ADD-S is the object's metric.
+    """
+
+    name: str
+    obj_id: int
+    keypoints: np.ndarray
+    points: np.ndarray
+    diameter: float
+    symmetries: np.ndarray
+    is_symmetric: bool
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) object centre, object frame, metres (= ``keypoints[-1]``)."""
+        return self.keypoints[-1]
+
+
+class EstimatorInput(NamedTuple):
+    """A batch of pairs at the config size.
+
+    Attributes:
+        ref_rgb: (B, 3, H, W) reference images, float, :func:`normalize_rgb`-normalised.
+        query_rgb: (B, 3, H, W) query images, same normalisation.
+        K: (B, 3, 3) intrinsics of both images at the config size (W x H).
+        T_query_ref: (B, 4, 4) reference-camera to query-camera transform, metres.
+        center_ref: (B, 3) initial centre in the reference camera, metres, or None (then the
+            mask centroid at the prior depth).
+    """
+
+    ref_rgb: torch.Tensor
+    query_rgb: torch.Tensor
+    K: torch.Tensor
+    T_query_ref: torch.Tensor
+    center_ref: torch.Tensor | None = None
+
+
+class LevelOutput(NamedTuple):
+    """One level (coarse or fine) of the forward pass.
+
+    Attributes:
+        cells: (B, D, H, W, 3) cell centres, reference camera frame, metres.
+        log_probs: (B, N, D, H, W) per-keypoint log-probabilities over the cells.
+        keypoints: (B, N, 3) soft-argmax keypoints, reference camera frame, metres.
+        spread: (B, N) standard deviation of each keypoint distribution, metres.
+        solver: ``solver.SolverOutput`` with ``T_ref_obj`` (B, 4, 4).
+        spacing: cell edge, metres.
+    """
+
+    cells: torch.Tensor
+    log_probs: torch.Tensor
+    keypoints: torch.Tensor
+    spread: torch.Tensor
+    solver: Any
+    spacing: float
+
+
+class EstimatorOutput(NamedTuple):
+    """Everything the losses and ``predict`` need.
+
+    Attributes:
+        ref: reference-view features.
+        query: query-view features.
+        center_ref: (B, 3) initial (coarse grid) centre, reference camera, metres.
+        coarse: the coarse level.
+        fine: the fine level, or None when ``config.use_fine`` is False.
+        T_ref_obj: (B, 4, 4) final object pose in the reference camera.
+        K: (B, 3, 3) the input intrinsics (for the vector-field targets).
+        T_query_ref: (B, 4, 4) the input relative pose.
+    """
+
+    ref: ViewFeatures
+    query: ViewFeatures
+    center_ref: torch.Tensor
+    coarse: LevelOutput
+    fine: LevelOutput | None
+    T_ref_obj: torch.Tensor
+    K: torch.Tensor
+    T_query_ref: torch.Tensor
+
+
+class EstimatorTargets(NamedTuple):
+    """Ground truth of a batch at the config size.
+
+    Attributes:
+        T_ref_obj: (B, 4, 4) object pose in the reference camera, metres.
+        mask_ref: (B, H, W) bool object mask of the reference image (the visible mask is
+            what PVNet trains on).
+        mask_query: (B, H, W) bool object mask of the query image.
+    """
+
+    T_ref_obj: torch.Tensor
+    mask_ref: torch.Tensor
+    mask_query: torch.Tensor
+
+
+class LossTerms(NamedTuple):
+    """Every loss term (scalars); ``total`` is the weighted sum that is minimised.
+
+    Attributes:
+        total: beta1 * pose + beta2 * keypoint + beta3 * kl (both levels)
+            + seg_weight * seg + vertex_weight * vertex.
+        pose_coarse, keypoint_coarse, kl_coarse: the coarse level's unweighted terms.
+        pose_fine, keypoint_fine, kl_fine: the fine level's (0 without the fine level).
+        seg: BCE of the segmentation logits, mean over both views.
+        vertex: PVNet vector-field smooth-L1 inside the mask, mean over both views.
+    """
+
+    total: torch.Tensor
+    pose_coarse: torch.Tensor
+    keypoint_coarse: torch.Tensor
+    kl_coarse: torch.Tensor
+    pose_fine: torch.Tensor
+    keypoint_fine: torch.Tensor
+    kl_fine: torch.Tensor
+    seg: torch.Tensor
+    vertex: torch.Tensor

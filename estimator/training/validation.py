@@ -1,0 +1,89 @@
+"""Validation of the estimator during training: ADD(-S) < 0.1 d accuracy and mean losses.
+
+Only rank 0 validates; :func:`validate` runs the network on held-out pairs with the initial
+centre from the predicted mask (as at test time) and scores the coarse and the final poses.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from estimator import metrics
+from estimator.model import TwoViewEstimator
+from estimator.training.inputs import batch_to_model
+
+__all__ = ["ValResult", "validate"]
+
+
+class ValResult(NamedTuple):
+    """One validation pass.
+
+    Attributes:
+        accuracy: fraction of pairs with ADD(-S) < 0.1 d (coarse + fine).
+        accuracy_coarse: the same for the coarse level alone.
+        mean_add: mean ADD(-S), metres.
+        losses: mean of every loss term.
+        num_pairs: pairs evaluated.
+    """
+
+    accuracy: float
+    accuracy_coarse: float
+    mean_add: float
+    losses: dict[str, float]
+    num_pairs: int
+
+
+@torch.no_grad()
+def validate(
+    model: TwoViewEstimator, loader: DataLoader, device: torch.device, k: float = 0.1
+) -> ValResult:
+    """ADD(-S) < k d accuracy and mean losses on a validation loader (predicted-mask centre).
+
+    Args:
+        model: the (unwrapped) estimator; put in eval mode for the pass, then restored.
+        loader: batches of ``data.PairSample``.
+        device: where to run.
+        k: success threshold as a fraction of the diameter.
+
+    Returns:
+        ValResult.
+    """
+    was_training = model.training
+    model.eval()
+    obj = model.object_model
+    # validation selects checkpoints only: the training subsample of surface points suffices
+    # (the evaluation scores on all mesh vertices, as the BOP toolkit does)
+    scorer = metrics.PoseScorer(obj.points, bool(obj.is_symmetric), float(obj.diameter))
+    errs, errs_c, sums, n_batches = [], [], {}, 0
+    try:
+        for batch in loader:
+            inp, tgt = batch_to_model(batch, model, device, None)
+            out = model(inp)
+            terms = model.loss(out, tgt)
+            for name, v in terms._asdict().items():
+                sums[name] = sums.get(name, 0.0) + float(v)
+            n_batches += 1
+            T_gt = tgt.T_ref_obj.double().cpu().numpy()
+            for T_est, dst in ((out.T_ref_obj, errs), (out.coarse.solver.T_ref_obj, errs_c)):
+                T_np = T_est.double().cpu().numpy()
+                for b in range(len(T_gt)):
+                    ok = np.all(np.isfinite(T_np[b]))
+                    dst.append(scorer.error(T_np[b], T_gt[b]) if ok else float("inf"))
+    finally:
+        model.train(was_training)
+    if not errs:
+        return ValResult(float("nan"), float("nan"), float("nan"), {}, 0)
+    e, ec = np.asarray(errs), np.asarray(errs_c)
+    return ValResult(
+        float(np.mean(metrics.add_success(e, model.diameter, k))),
+        float(np.mean(metrics.add_success(ec, model.diameter, k))),
+        float(np.mean(np.where(np.isfinite(e), e, np.nan)))
+        if np.isfinite(e).any()
+        else float("inf"),
+        {name: v / n_batches for name, v in sums.items()},
+        len(errs),
+    )
