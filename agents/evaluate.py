@@ -13,7 +13,6 @@ reports it in ``info["is_success"]``); mean and median ADD(-S) (metres); mean ca
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -24,6 +23,7 @@ import numpy as np
 
 from agents.make_env import DEFAULT_ENV_ID, EVAL_SEED_OFFSET, make_env
 from estimator.geometry import invert_transform
+from estimator.io import atomic_write_json
 
 
 class Policy(Protocol):
@@ -241,12 +241,7 @@ def to_json_dict(evaluation: Evaluation, meta: Mapping[str, Any] | None = None) 
 
 def write_json(path: str | os.PathLike[str], data: Mapping[str, Any]) -> Path:
     """Write ``data`` as JSON atomically (temp file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
-    return path
+    return atomic_write_json(path, data, indent=2)
 
 
 class CandidateSweep(NamedTuple):

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agents.evaluate import EpisodeRecord  # noqa: E402
+from estimator.io import atomic_write  # noqa: E402
 
 
 def read_monitor_csvs(folder: str | os.PathLike[str]) -> dict[str, np.ndarray]:
@@ -65,13 +66,12 @@ def _rolling(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def _save(fig: plt.Figure, path: str | os.PathLike[str]) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    try:
+        return atomic_write(
+            path, lambda f: fig.savefig(f, format="png", dpi=120, bbox_inches="tight")
+        )
+    finally:
+        plt.close(fig)
 
 
 def plot_learning_curve(

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +40,7 @@ from stable_baselines3.common.vec_env import (
 )
 
 from agents.make_env import EVAL_SEED_OFFSET, make_vec_env
+from estimator.io import atomic_write, atomic_write_text
 
 CHECKPOINT_PREFIX = "ppo"
 _CHECKPOINT_RE = re.compile(rf"^{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
@@ -197,17 +197,7 @@ def load_config(path: str | os.PathLike[str], env_id: str | None = None) -> PPOC
 
 def _atomic_save(model: BaseAlgorithm, path: Path) -> Path:
     """``model.save`` to a temp file in the same folder, then rename onto ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            model.save(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, model.save)
 
 
 def save_model(model: BaseAlgorithm, path: str | os.PathLike[str]) -> Path:
@@ -339,8 +329,7 @@ def train(
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml.tmp").write_text(config.to_yaml())
-    os.replace(run_dir / "config.yaml.tmp", run_dir / "config.yaml")
+    atomic_write_text(run_dir / "config.yaml", config.to_yaml())
     ckpt_dir = run_dir / "checkpoints"
     ckpt = last_checkpoint(ckpt_dir) if resume else None
 

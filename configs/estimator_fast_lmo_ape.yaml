@@ -31,4 +31,5 @@ augment: true
 skip_bad: false
 threads: 1
 device: auto
+precision: fp32        # the shipped model was trained in fp32; "auto" = bf16 where supported
 progress: true

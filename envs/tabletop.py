@@ -59,6 +59,11 @@ prior_depth          None                           the surrogate's prior depth 
                                                     centre (m); None: mean ``distance``
                                                     (learned estimators keep their own)
 analytic_config      None                           ``AnalyticConfig`` of the surrogate
+precision            None                           a network's convolutions: "auto" (bf16
+                                                    where the CPU/GPU has bf16 units), "bf16"
+                                                    or "fp32" (``estimator.precision``); None
+                                                    keeps the estimator's own ("auto" for a
+                                                    checkpoint path)
 scene_reuse          1                              episodes per scene randomisation (a reset
                                                     with a seed always re-randomises)
 render_mode          "rgb_array"                    only "rgb_array"
@@ -208,6 +213,7 @@ class TabletopEnv(gym.Env):
         min_camera_distance: float = 0.15,
         prior_depth: float | None = None,
         analytic_config: AnalyticConfig | None = None,
+        precision: str | None = None,
         scene_reuse: int = 1,
         object_units: str = "m",
         render_mode: str | None = "rgb_array",
@@ -273,6 +279,7 @@ class TabletopEnv(gym.Env):
             self.object_model,
             prior_depth=float(np.mean(distance)) if prior_depth is None else prior_depth,
             analytic_config=analytic_config,
+            precision=precision,
         )
         self.estimator_kind = self.estimator.kind
         self.prior_depth = float(self.estimator.prior_depth)

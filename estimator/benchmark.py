@@ -3,7 +3,7 @@
 Pure measurement, no printing: ``scripts/bench_estimator.py`` prints these numbers as its
 table, ``scripts/bench.py`` as rows of the one benchmark table.
 
-* :func:`matmul_peak`: this machine's float32 matmul GFLOP/s (torch's thread count).
+* :func:`matmul_peak`: this machine's float32 or bf16 matmul GFLOP/s (torch's thread count).
 * :func:`bench_predict`: median ``predict`` latency and the FLOPs of one ``predict``
   (``torch.utils.flop_counter``), the 3D keypoint heads counted apart.
 * :func:`heads_time`, :func:`train_step_time`: the 3D heads alone; one training step.
@@ -81,9 +81,17 @@ def median_time(
     return statistics.median(times)
 
 
-def matmul_peak(n: int = 2048, reps: int = 10, clock: Clock = time.perf_counter) -> float:
-    """Float32 GFLOP/s of an ``n`` x ``n`` matmul (median of ``reps``), torch's threads."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
+def matmul_peak(
+    n: int = 2048,
+    reps: int = 10,
+    clock: Clock = time.perf_counter,
+    dtype: torch.dtype = torch.float32,
+) -> float:
+    """GFLOP/s of an ``n`` x ``n`` matmul in ``dtype`` (median of ``reps``), torch's threads.
+
+    ``torch.bfloat16`` measures the bf16 matrix units (AMX-BF16 on this project's CPU).
+    """
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     with torch.inference_mode():
         dt = median_time(lambda: a @ b, reps, clock=clock)
     return 2 * n**3 / dt / 1e9
@@ -158,7 +166,7 @@ def bench_pair(
 def head_volumes(model: TwoViewEstimator, pair: BenchPair) -> list[torch.Tensor]:
     """The coarse and fine volumes ``predict`` builds (fine at the coarse estimate's centre)."""
     with torch.inference_mode():
-        feats = model.feature_net(normalize_rgb(np.stack([pair.ref, pair.query])))
+        feats = model.features(normalize_rgb(np.stack([pair.ref, pair.query])))
         r, q = ViewFeatures(*(x[:1] for x in feats)), ViewFeatures(*(x[1:] for x in feats))
         K_t = torch.as_tensor(pair.K, dtype=torch.float32)[None]  # (1, 3, 3)
         T_t = torch.as_tensor(pair.T_query_ref, dtype=torch.float32)[None]  # (1, 4, 4)

@@ -75,7 +75,7 @@ class KeypointHead(nn.Module):
             raise ValueError(
                 f"volume: expected (B, {self.in_channels}, D, H, W), got {tuple(volume.shape)}"
             )
-        logits = self.out(self.body(volume))  # (B, N, D, H, W)
+        logits = self.out(self.body(volume)).float()  # (B, N, D, H, W); fp32 under autocast
         B, N = logits.shape[:2]
         return logits.reshape(B, N, -1).log_softmax(-1).view_as(logits)  # (B, N, D, H, W)
 

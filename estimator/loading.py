@@ -48,6 +48,7 @@ def load_estimator(
     prior_depth: float | None = None,
     analytic_config: Any = None,
     map_location: str = "cpu",
+    precision: str | None = None,
 ) -> PoseEstimator:
     """Load or build an estimator from a spec (see the module docstring).
 
@@ -61,6 +62,10 @@ def load_estimator(
             keep their config's.
         analytic_config: the surrogate's ``AnalyticConfig`` (default parameters when None).
         map_location: device of a checkpoint's weights.
+        precision: ``"auto"`` (bf16 where the device supports it), ``"bf16"`` or ``"fp32"``
+            for a network's convolutions (:mod:`estimator.precision`); None keeps the
+            estimator's own (``"auto"`` for a loaded checkpoint). The surrogate has no network
+            and ignores it.
 
     Returns:
         The estimator, in eval mode for a network.
@@ -68,6 +73,10 @@ def load_estimator(
     Raises:
         ValueError: for an unknown spec, a missing or foreign file, or another object.
     """
+    if precision is not None:
+        from estimator.precision import resolve_precision
+
+        resolve_precision(precision)  # a clear error for a bad value, whatever the estimator
     if isinstance(spec, str) and spec == ANALYTIC:
         if object_model is None:
             raise ValueError("object_model: the analytic surrogate needs the target object")
@@ -89,6 +98,10 @@ def load_estimator(
         )
     if object_model is not None:
         check_same_object(est, object_model)
+    if precision is not None:
+        set_precision = getattr(est, "set_precision", None)  # networks only
+        if set_precision is not None:
+            set_precision(precision)
     return est
 
 

@@ -112,6 +112,7 @@ def sample_view(
     # neither the forward nor the backward ever divides by a tiny depth.
     dummy = points_cam.new_tensor([0.0, 0.0, 1.0])
     points_safe = torch.where(in_front[..., None], points_cam, dummy)  # (B, P, 3)
+    grids: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}  # one projection per resolution
     out = []
     for i, fmap in enumerate(feature_maps):
         if fmap.ndim != 4 or fmap.shape[0] != B:
@@ -119,18 +120,20 @@ def sample_view(
                 f"feature_maps[{i}]: expected ({B}, C, H_i, W_i), got {tuple(fmap.shape)}"
             )
         C, Hi, Wi = fmap.shape[1:]
-        K_i = scale_intrinsics(K, Wi / img_w, Hi / img_h)  # (B, 3, 3)
-        uv, _ = project(points_safe, K_i)  # (B, P, 2), pixels of this map
-        u, v = uv[..., 0], uv[..., 1]  # (B, P)
-        inside = in_front & (u >= -0.5) & (u <= Wi - 0.5) & (v >= -0.5) & (v <= Hi - 0.5)
-        # align_corners=True: -1 / +1 are the centres of the first / last pixel.
-        xn = 2.0 * u / max(Wi - 1, 1) - 1.0 if Wi > 1 else torch.zeros_like(u)  # (B, P)
-        yn = 2.0 * v / max(Hi - 1, 1) - 1.0 if Hi > 1 else torch.zeros_like(v)  # (B, P)
-        grid = torch.stack([xn, yn], dim=-1).view(B, D, H * W, 2).to(fmap.dtype)  # (B,D,HW,2)
+        if (Hi, Wi) not in grids:
+            K_i = scale_intrinsics(K, Wi / img_w, Hi / img_h)  # (B, 3, 3)
+            uv, _ = project(points_safe, K_i)  # (B, P, 2), pixels of this map
+            u, v = uv[..., 0], uv[..., 1]  # (B, P)
+            inside = in_front & (u >= -0.5) & (u <= Wi - 0.5) & (v >= -0.5) & (v <= Hi - 0.5)
+            # align_corners=True: -1 / +1 are the centres of the first / last pixel.
+            xn = 2.0 * u / max(Wi - 1, 1) - 1.0 if Wi > 1 else torch.zeros_like(u)  # (B, P)
+            yn = 2.0 * v / max(Hi - 1, 1) - 1.0 if Hi > 1 else torch.zeros_like(v)  # (B, P)
+            grid = torch.stack([xn, yn], dim=-1).view(B, D, H * W, 2)  # (B, D, HW, 2)
+            grids[(Hi, Wi)] = (grid, inside.view(B, 1, D, H * W))  # mask (B, 1, D, H*W)
+        grid, mask = grids[(Hi, Wi)]
         sampled = F.grid_sample(
-            fmap, grid, mode="bilinear", padding_mode="border", align_corners=True
+            fmap, grid.to(fmap.dtype), mode="bilinear", padding_mode="border", align_corners=True
         )  # (B, C, D, H*W)
-        mask = inside.view(B, 1, D, H * W)  # (B, 1, D, H*W)
         sampled = torch.where(mask, sampled, sampled.new_tensor(fill_value))  # (B, C, D, H*W)
         out.append(sampled.view(B, C, D, H, W))  # (B, C, D, H, W)
     return torch.cat(out, dim=1)  # (B, sum C_i, D, H, W)

@@ -38,7 +38,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from bench_report import (  # format_value, COLUMNS: part of this module's face
+
+from agents.bench_report import (  # format_value, COLUMNS: part of this module's face
     COLUMNS,  # noqa: F401
     Row,
     Section,
@@ -47,7 +48,6 @@ from bench_report import (  # format_value, COLUMNS: part of this module's face
     run_section,
     to_json,
 )
-
 from agents.benchmark import POLICY_ROWS, compare_policies, policy_env_kwargs
 from envs.benchmark import bench_render, bench_single_env
 from estimator import benchmark as est_bench
@@ -175,6 +175,10 @@ def estimator_rows(config: BenchConfig, trained=None, trained_label: str = "") -
     peak = est_bench.matmul_peak(config.matmul_size, reps=5)
     n = config.matmul_size
     rows.append(Row("estimator", "float32 matmul", "peak", peak, "GFLOP/s", f"{n}^3, median of 5"))
+    peak_bf16 = est_bench.matmul_peak(config.matmul_size, reps=5, dtype=torch.bfloat16)
+    rows.append(
+        Row("estimator", "bf16 matmul", "peak", peak_bf16, "GFLOP/s", f"{n}^3, median of 5")
+    )
     rng = np.random.default_rng(0)
     data = _resolve(config.data)
     fast_model = fast_pair = None
@@ -192,14 +196,15 @@ def estimator_rows(config: BenchConfig, trained=None, trained_label: str = "") -
         grids += f" + {'x'.join(map(str, model.fine_shape))}" if cfg.use_fine else ""
         note = (
             f"{cfg.image_width}x{cfg.image_height}, grids {grids}, {weights}, {pair.label}, "
-            f"median of {reps}"
+            f"{model.precision}, median of {reps}"
         )
         gflops = b.flops / b.predict_s / 1e9
         rows += [
             Row("estimator", preset, "predict latency", 1e3 * b.predict_s, "ms", note),
             Row("estimator", preset, "FLOPs", b.flops / 1e9, "GFLOP", "one predict"),
             Row("estimator", preset, "achieved", gflops, "GFLOP/s", ""),
-            Row("estimator", preset, "of matmul peak", 100 * gflops / peak, "%", ""),
+            Row("estimator", preset, "of matmul peak", 100 * gflops / peak, "%", "float32 peak"),
+            Row("estimator", preset, "of bf16 matmul peak", 100 * gflops / peak_bf16, "%", ""),
         ]
         if preset == "fast":
             fast_model, fast_pair = model, (pair, weights)
@@ -322,11 +327,10 @@ def agent_rows(config: BenchConfig, env_kwargs: dict[str, Any], label: str) -> l
 def promised_rows(config: BenchConfig) -> list[tuple[str, str, str]]:
     """(section, item, metric) of every row the table holds for ``config``, in table order."""
     rows: dict[str, list[tuple[str, str]]] = {s: [] for s in SECTIONS}
-    rows["estimator"].append(("float32 matmul", "peak"))
+    rows["estimator"] += [("float32 matmul", "peak"), ("bf16 matmul", "peak")]
+    metrics = ("predict latency", "FLOPs", "achieved", "of matmul peak", "of bf16 matmul peak")
     for p in config.presets:
-        rows["estimator"] += [
-            (p, m) for m in ("predict latency", "FLOPs", "achieved", "of matmul peak")
-        ]
+        rows["estimator"] += [(p, m) for m in metrics]
     rows["estimator"] += [("monocular", "predict latency"), ("late fusion", "predict latency")]
     rows["accuracy"].append(("pairs", "evaluated"))
     for m in ACCURACY_METHODS:

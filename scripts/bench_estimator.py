@@ -1,102 +1,144 @@
-"""Benchmark ``TwoViewEstimator``: predict latency, FLOPs, achieved GFLOP/s vs the matmul peak.
+r"""Benchmark ``TwoViewEstimator`` in float32 and bf16: peaks, predict latency, training throughput.
 
-For each preset, at the preset's own image size:
-  * ``predict`` latency (median of ``--reps`` calls after warm-up; the paper preset uses
-    ``--paper-reps``, it is much slower);
-  * FLOPs of one ``predict``-equivalent forward with ``torch.utils.flop_counter.FlopCounterMode``
-    (total, and the part in the 3D keypoint heads, i.e. the Conv3d layers);
-  * achieved GFLOP/s overall (FLOPs / predict latency) and in the 3D heads (their FLOPs /
-    their own median time on the real volumes);
-  * one training step (forward + loss + backward, batch ``--train-batch``) for the fast preset.
-Once per run: this machine's float32 matmul peak (2048 x 2048 matmuls, torch's thread count).
-The measurements are ``estimator.benchmark``'s.
+In one run, on one process (use ``--threads 1`` on a shared machine):
+  * the float32 and the bf16 matmul peaks (2048^3, the bf16 one on AMX-BF16 where present);
+  * for each preset and precision: ``predict`` latency (median of ``--reps``; ``--paper-reps``
+    for the paper preset), FLOPs of one predict (``torch.utils.flop_counter``), achieved
+    GFLOP/s, and the 3D keypoint heads alone: time, GFLOP/s and the share of the bf16 peak
+    (and of the float32 peak);
+  * training throughput of the fast preset in pairs/s for both precisions, data loading
+    included (``estimator.training.throughput``: PairDataset with augmentation, a
+    DataLoader with ``--workers`` processes, forward, loss, backward, AdamW) on ``--data``;
+    without data, one synthetic training step (no data loading) instead.
+The measurements are ``estimator.benchmark``'s and ``estimator.training.throughput``'s.
 
-The weights are random (or ``--checkpoint``); the segmentation bias is forced positive so the
-full pipeline runs (an untrained net would stop at ``found=False``).
+Weights are random (or ``--checkpoint``); the segmentation bias is forced positive so the whole
+pipeline runs (an untrained net would stop at ``found=False``).
 
 Usage:
-    .venv/bin/python scripts/bench_estimator.py [--presets fast paper] [--reps 30]
+    .venv/bin/python scripts/bench_estimator.py --threads 1 [--presets fast paper] \
+        [--checkpoint checkpoints/estimator-mug.pt] [--data data/mug/train --obj-id 8]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from estimator import benchmark as eb
+from estimator import precision as prec_lib
 from estimator.loading import load_estimator
+from estimator.training.throughput import train_throughput
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=["fast", "paper"])
+    parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
     parser.add_argument("--reps", type=int, default=30, help="predict calls timed per preset")
-    parser.add_argument("--paper-reps", type=int, default=5, help="predict calls for 'paper'")
+    parser.add_argument("--paper-reps", type=int, default=3, help="predict calls for 'paper'")
     parser.add_argument("--train-batch", type=int, default=4)
-    parser.add_argument("--train-reps", type=int, default=5)
+    parser.add_argument("--train-steps", type=int, default=20, help="timed training steps")
+    parser.add_argument("--workers", type=int, default=1, help="data-loader processes")
+    parser.add_argument("--data", default="data/mug/train", help="BOP split for throughput")
+    parser.add_argument("--obj-id", type=int, default=8, help="object of --data (8: the mug)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
-    parser.add_argument("--checkpoint", default=None, help="bench a saved model instead")
+    parser.add_argument("--checkpoint", default=None, help="bench a saved fast model instead")
     parser.add_argument(
-        "--cpu-time",
+        "--profile",
         action="store_true",
-        help="time with process CPU time instead of wall time (stable when other jobs share "
-        "the cores; use with --threads 1, where CPU time = the time of one dedicated core)",
+        help="also print torch.profiler's top operators of a fast training step and predict",
     )
     args = parser.parse_args()
-    clock = time.process_time if args.cpu_time else time.perf_counter
     if args.threads:
         torch.set_num_threads(args.threads)
-    peak = eb.matmul_peak(clock=clock)
-    clock_name = "process CPU time" if args.cpu_time else "wall time"
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, timed by {clock_name}")
-    print(f"float32 matmul peak (2048^3, median of 10): {peak:.1f} GFLOP/s\n")
-    header = (
-        f"{'preset':<7} {'size':>8} {'coarse':>9} {'fine':>9} {'reps':>4} {'predict ms':>10} "
-        f"{'GFLOP':>6} {'GFLOP/s':>7} {'3D GFLOP':>13} {'3D ms':>6} {'3D GFLOP/s':>13} "
-        f"{'3D %peak':>13}"
+    precisions = [prec_lib.resolve_precision(p) for p in args.precisions]
+    peak = {"fp32": eb.matmul_peak()}
+    if "bf16" in precisions:
+        peak["bf16"] = eb.matmul_peak(dtype=torch.bfloat16)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, wall time")
+    for p, v in peak.items():
+        print(f"{p} matmul peak (2048^3, median of 10): {v:.1f} GFLOP/s")
+    ref_peak = peak.get("bf16", peak["fp32"])
+    print(
+        f"\n{'preset':<6} {'prec':<5} {'size':>8} {'predict ms':>10} {'GFLOP':>7} {'GFLOP/s':>8}"
+        f" {'3D ms':>6} {'3D GFLOP/s':>10} {'3D %bf16 peak':>13} {'3D %fp32 peak':>13}"
     )
-    print(header)
     rng = np.random.default_rng(0)
     for preset in args.presets:
-        if args.checkpoint:
-            model = load_estimator(args.checkpoint)
-        else:
-            model = eb.make_model(preset)
-        cfg = model.config
-        pair = eb.random_inputs(cfg, rng)
+        base = load_estimator(args.checkpoint) if args.checkpoint else eb.make_model(preset)
+        if base.config.image_width != eb.make_model(preset).config.image_width:
+            base = eb.make_model(preset)  # --checkpoint is the fast preset's
+        pair = eb.random_inputs(base.config, rng)
         reps = args.paper_reps if preset == "paper" else args.reps
-        b = eb.bench_predict(model, pair, reps, clock=clock)
-        t_pred, useful_total = b.predict_s, b.flops
-        useful, heads = b.heads_flops, b.heads_flops_executed
-        t_heads = eb.heads_time(model, b.volumes, reps, clock=clock)
-        fine = "x".join(map(str, model.fine_shape)) if cfg.use_fine else "-"
-        pair_ = lambda a, b: f"{a:.1f} / {b:.1f}"  # noqa: E731
-        pct = lambda a, b: f"{100 * a / peak:.0f}% / {100 * b / peak:.0f}%"  # noqa: E731
-        print(
-            f"{preset:<7} {cfg.image_width:>4}x{cfg.image_height:<3} "
-            f"{'x'.join(map(str, cfg.coarse_shape)):>9} {fine:>9} {reps:>4} "
-            f"{t_pred * 1e3:>10.1f} {useful_total / 1e9:>6.2f} {useful_total / t_pred / 1e9:>7.1f} "
-            f"{pair_(useful / 1e9, heads / 1e9):>13} {t_heads * 1e3:>6.1f} "
-            f"{pair_(useful / t_heads / 1e9, heads / t_heads / 1e9):>13} "
-            f"{pct(useful / t_heads / 1e9, heads / t_heads / 1e9):>13}",
-            flush=True,
-        )
+        for p in precisions:
+            model = base.set_precision(p)
+            b = eb.bench_predict(model, pair, reps)
+            t_heads = eb.heads_time(model, b.volumes, reps)
+            g3d = b.heads_flops / t_heads / 1e9
+            cfg = model.config
+            print(
+                f"{preset:<6} {p:<5} {cfg.image_width:>4}x{cfg.image_height:<3} "
+                f"{b.predict_s * 1e3:>10.1f} {b.flops / 1e9:>7.2f} "
+                f"{b.flops / b.predict_s / 1e9:>8.1f}"
+                f" {t_heads * 1e3:>6.1f} {g3d:>10.1f} {100 * g3d / ref_peak:>12.0f}%"
+                f" {100 * g3d / peak['fp32']:>12.0f}%",
+                flush=True,
+            )
     print(
-        "\n3D columns: useful / executed. A batch-1 keypoint head whose narrowest layer has "
-        "C * D * H <= 20480 runs on a duplicated batch of 2 (PyTorch picks oneDNN only then; "
-        "see TwoViewEstimator._head), so its executed FLOPs are twice the useful ones. "
-        "GFLOP and GFLOP/s (whole predict) count useful FLOPs."
+        "\n3D: the keypoint heads alone on the real volumes, useful FLOPs (a batch-1 head may "
+        "run on a duplicated batch: TwoViewEstimator._head). bf16 predict runs the networks as "
+        "bf16 copies with BatchNorm folded in (estimator.model.fused)."
     )
-    if "fast" in args.presets and not args.checkpoint:
-        model = eb.make_model("fast")
-        dt = eb.train_step_time(model, args.train_batch, args.train_reps, clock=clock)
-        print(
-            f"\nfast preset training step (forward + loss + backward), batch {args.train_batch}: "
-            f"{dt * 1e3:.0f} ms (median of {args.train_reps})"
-        )
+    print(f"\ntraining, fast preset, batch {args.train_batch}:")
+    fast = eb.make_model("fast")
+    rates = {}
+    for p in precisions:
+        model = copy.deepcopy(fast).set_precision(p)
+        if Path(args.data).is_dir():
+            r = train_throughput(
+                model, [args.data], args.obj_id, args.train_batch, args.train_steps,
+                num_workers=args.workers,
+            )  # fmt: skip
+            rates[p] = r.pairs_per_s
+            print(
+                f"  {p}: {r.pairs_per_s:.2f} pairs/s ({r.step_s * 1e3:.0f} ms/step, data loading "
+                f"included, {args.workers} loader process(es), {r.steps} steps, {args.data})",
+                flush=True,
+            )
+        else:
+            dt = eb.train_step_time(model, args.train_batch, 5)
+            rates[p] = args.train_batch / dt
+            print(f"  {p}: {rates[p]:.2f} pairs/s (one synthetic step {dt * 1e3:.0f} ms; "
+                  f"no data at {args.data}, so no data loading)")  # fmt: skip
+    if "fp32" in rates and "bf16" in rates:
+        print(f"  bf16 / fp32: {rates['bf16'] / rates['fp32']:.2f}x")
+    if args.profile:
+        _profile(fast, precisions, args.train_batch)
+    print(f"\n({time.strftime('%Y-%m-%d %H:%M:%S')})")
+
+
+def _profile(fast: torch.nn.Module, precisions: list[str], batch: int) -> None:
+    """Where the time goes: torch.profiler's top operators (self CPU time)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    pair = eb.random_inputs(fast.config, np.random.default_rng(0))
+    for p in precisions:
+        model = copy.deepcopy(fast).set_precision(p)
+        jobs = {
+            "training step": lambda m=model: eb.train_step_time(m, batch, 2),
+            "predict": lambda m=model: eb.bench_predict(m, pair, 3),
+        }
+        for name, job in jobs.items():
+            with profile(activities=[ProfilerActivity.CPU]) as prof:
+                job()
+            print(f"\n{p} {name}: top operators by self CPU time")
+            print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
 
 
 if __name__ == "__main__":

@@ -30,6 +30,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-bad", action="store_true", help="skip corrupt images with a warning")
     p.add_argument("--threads", type=int, default=2, help="torch threads")
     p.add_argument("--no-progress-bar", action="store_true")
+    p.add_argument(
+        "--precision",
+        default="auto",
+        choices=("auto", "bf16", "fp32"),
+        help="the network's convolutions (auto: bf16 where the CPU/GPU has bf16 units)",
+    )
     a = p.parse_args(argv)
     import torch
 
@@ -41,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         num_hard_cases=a.hard_cases,
         skip_bad=a.skip_bad,
         progress=not a.no_progress_bar,
+        precision=a.precision,
     )
     run_evaluation(a.checkpoint, a.data, a.out, cfg)
     return 0

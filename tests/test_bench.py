@@ -26,8 +26,11 @@ COLUMNS = ["section", "item", "metric", "value", "unit", "note"]
 # Written out by hand (not from bench.promised_rows): what the issue asks the table to hold
 # for presets ("fast",) and one render size 80x60.
 EXPECTED = (
-    [("estimator", "float32 matmul", "peak")]
-    + [("estimator", "fast", m) for m in ("predict latency", "FLOPs", "achieved", "of matmul peak")]
+    [("estimator", "float32 matmul", "peak"), ("estimator", "bf16 matmul", "peak")]
+    + [
+        ("estimator", "fast", m)
+        for m in ("predict latency", "FLOPs", "achieved", "of matmul peak", "of bf16 matmul peak")
+    ]
     + [
         ("estimator", "monocular", "predict latency"),
         ("estimator", "late fusion", "predict latency"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from estimator.evaluation.methods import METHODS
+from estimator.precision import PRECISIONS
 
 __all__ = ["EvalConfig"]
 
@@ -33,6 +34,8 @@ class EvalConfig:
     """Skip corrupt or missing images with a counted warning instead of failing."""
     progress: bool = True
     """Show a progress bar."""
+    precision: str = "auto"
+    """The network's convolutions: "auto" (bf16 where supported), "bf16" or "fp32"."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -41,3 +44,5 @@ class EvalConfig:
             raise ValueError(
                 f"methods: expected a non-empty subset of {METHODS}, got {bad or '()'}"
             )
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision: expected one of {PRECISIONS}, got {self.precision!r}")

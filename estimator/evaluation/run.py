@@ -214,7 +214,7 @@ def run_evaluation(
     for c in checkpoints:
         c = Path(c)
         models = models_dir_for(Path(data_dirs[0])) if data_dirs else None
-        est = load_estimator(c, models_dir=models)
+        est = load_estimator(c, models_dir=models, precision=config.precision)
         if not isinstance(est, TwoViewEstimator):
             raise ValueError(
                 f"checkpoints: {c} is not a two-view estimator ({type(est).__name__}); "
@@ -299,6 +299,7 @@ def run_evaluation(
                 "obj_id": oid,
                 "object": str(e.object_model.name),
                 "estimator_config": e.config.to_dict(),
+                "precision": e.precision,
             }
             for oid, (e, p) in estimators.items()
         ],

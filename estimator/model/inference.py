@@ -89,7 +89,7 @@ def encode_view(model: TwoViewEstimator, rgb: np.ndarray) -> ViewFeatures:
     model.eval()
     try:
         with torch.inference_mode():
-            return model.feature_net(normalize_rgb(a).to(_device(model)))
+            return model.features(normalize_rgb(a).to(_device(model)))
     finally:
         model.train(was_training)
 
@@ -253,12 +253,12 @@ def _predict(
     ref_small = resize_rgb(ref, model.image_size)
     query_small = resize_rgb(query, model.image_size)
     if ref_features is None:
-        feats = model.feature_net(normalize_rgb(np.stack([ref_small, query_small])).to(dev))
+        feats = model.features(normalize_rgb(np.stack([ref_small, query_small])).to(dev))
         ref_f = ViewFeatures(*(f[:1] for f in feats))
         query_f = ViewFeatures(*(f[1:] for f in feats))
     else:
         ref_f = ref_features
-        query_f = model.feature_net(normalize_rgb(query_small).to(dev))
+        query_f = model.features(normalize_rgb(query_small).to(dev))
     K_t = torch.as_tensor(K_net, dtype=torch.float32, device=dev)[None]  # (1, 3, 3)
     T_t = torch.as_tensor(T_query_ref, dtype=torch.float32, device=dev)[None]  # (1, 4, 4)
     if center is None:

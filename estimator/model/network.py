@@ -29,9 +29,11 @@ import torch
 from torch import nn
 
 from estimator import geometry, keypoints, solver, volume
+from estimator import precision as precision_lib
 from estimator.features import FeatureNet, ViewFeatures
 from estimator.model import checkpoint, inference, losses
 from estimator.model.config import EstimatorConfig
+from estimator.model.fused import FusedCache
 from estimator.model.records import (
     EstimatorInput,
     EstimatorOutput,
@@ -90,6 +92,9 @@ class TwoViewEstimator(nn.Module):
         for head in (self.coarse_head, self.fine_head):  # NDHWC: oneDNN's layout, no reorders
             if head is not None:
                 head.to(memory_format=torch.channels_last_3d)
+        self.precision_request = "auto"
+        """``"auto"``, ``"bf16"`` or ``"fp32"`` (a run-time setting, not saved with the weights)."""
+        self._fused = FusedCache()  # bf16 inference copies (BatchNorm folded), see model.fused
 
     kind = "two-view"
     """The estimator's label in the env's ``info["estimator_kind"]``."""
@@ -104,7 +109,49 @@ class TwoViewEstimator(nn.Module):
         """Depth of the initial centre (mask centroid unprojected at it), metres."""
         return float(self.config.prior_depth)
 
+    @property
+    def precision(self) -> str:
+        """The precision the convolutions run in on the model's device: ``"bf16"`` or ``"fp32"``.
+
+        See :mod:`estimator.precision` (what stays float32 under bf16).
+        """
+        return precision_lib.resolve_precision(self.precision_request, self.keypoints_obj.device)
+
+    def set_precision(self, precision: str) -> TwoViewEstimator:
+        """Run the convolutions in ``"bf16"``, ``"fp32"`` or ``"auto"`` (bf16 where supported).
+
+        Args:
+            precision: the setting.
+
+        Returns:
+            self.
+        """
+        precision_lib.resolve_precision(precision, self.keypoints_obj.device)  # validates, warns
+        self.precision_request = precision
+        return self
+
     # ------------------------------------------------------------------ forward
+
+    def features(self, images: torch.Tensor) -> ViewFeatures:
+        """The feature network on a batch, in :attr:`precision`; the maps come back float32.
+
+        Args:
+            images: (B, 3, H, W) float, :func:`~estimator.features.normalize_rgb`-normalised.
+
+        Returns:
+            ViewFeatures, float32 (the volume samples them at float32 positions).
+        """
+        if self._use_fused():
+            net = self._fused.get(self, "feature_net")
+            feats = net(images.to(torch.bfloat16))
+        else:
+            with precision_lib.autocast(self.precision, images.device.type):
+                feats = self.feature_net(images)
+        return ViewFeatures(*(f.float() for f in feats))
+
+    def _use_fused(self) -> bool:
+        """bf16 inference without gradients: the folded bf16 copies (``model.fused``)."""
+        return not self.training and not torch.is_grad_enabled() and self.precision == "bf16"
 
     def initial_center(self, seg_logits: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
         """Centroid of the predicted mask unprojected at the prior depth (no gradient).
@@ -145,11 +192,15 @@ class TwoViewEstimator(nn.Module):
         # (eval BN uses running stats; train BN sees the same mean and variance), only the kernel.
         vol = vol.contiguous(memory_format=torch.channels_last_3d)  # layout only
         B, _, D, H, _ = vol.shape
-        if B == 1 and vol.device.type == "cpu":
-            c_min = min(m.in_channels for m in head.modules() if isinstance(m, nn.Conv3d))
-            if c_min * D * H <= 20480:
-                return head(vol.expand(2, -1, -1, -1, -1))[:1]
-        return head(vol)
+        if self._use_fused():
+            head = self._fused.get(self, "coarse_head" if head is self.coarse_head else "fine_head")
+            vol = vol.to(torch.bfloat16)
+        with precision_lib.autocast(self.precision, vol.device.type):  # log-probs in float32
+            if B == 1 and vol.device.type == "cpu":
+                c_min = min(m.in_channels for m in head.modules() if isinstance(m, nn.Conv3d))
+                if c_min * D * H <= 20480:
+                    return head(vol.expand(2, -1, -1, -1, -1))[:1]
+            return head(vol)
 
     def _soft_inliers(self, T_ref_obj: torch.Tensor, keypoints_ref: torch.Tensor) -> torch.Tensor:
         """Soft inlier count (B,) in [0, N] of poses (B, 4, 4) against keypoints (B, N, 3)."""
@@ -196,7 +247,7 @@ class TwoViewEstimator(nn.Module):
             x = getattr(batch, name)
             if tuple(x.shape) != (B, 3, H, W):
                 raise ValueError(f"batch.{name}: expected ({B}, 3, {H}, {W}), got {tuple(x.shape)}")
-        feats = self.feature_net(torch.cat([batch.ref_rgb, batch.query_rgb], 0))
+        feats = self.features(torch.cat([batch.ref_rgb, batch.query_rgb], 0))
         ref = ViewFeatures(*(f[:B] for f in feats))
         query = ViewFeatures(*(f[B:] for f in feats))
         return self.forward_features(ref, query, batch.K, batch.T_query_ref, batch.center_ref)

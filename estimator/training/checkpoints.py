@@ -34,7 +34,7 @@ __all__ = [
     "atomic_torch_save",
     "capture_rng_state",
     "check_resume_compatible",
-        "load_checkpoint",
+    "load_checkpoint",
     "remove_stale_temps",
     "restore_rng_state",
     "training_checkpoint",

@@ -16,6 +16,7 @@ from typing import Any
 import yaml
 
 from estimator.model import EstimatorConfig
+from estimator.precision import PRECISIONS
 
 __all__ = ["RESUME_MAY_DIFFER", "TrainConfig", "load_config"]
 
@@ -24,6 +25,7 @@ RESUME_MAY_DIFFER = frozenset(
         "num_workers",
         "threads",
         "device",
+        "precision",
         "log_every",
         "progress",
         "out_dir",
@@ -93,6 +95,10 @@ class TrainConfig:
     """``torch.set_num_threads`` per process (0: leave torch's default)."""
     device: str = "auto"
     """"auto" (CUDA when present), "cpu" or "cuda"."""
+    precision: str = "auto"
+    """Convolutions in "bf16" (autocast; parameters, BatchNorm statistics, optimizer state and
+    losses stay float32), "fp32", or "auto": bf16 where the device has bf16 units
+    (:mod:`estimator.precision`)."""
     progress: bool = True
     """Show a tqdm progress bar (rank 0)."""
 
@@ -112,6 +118,8 @@ class TrainConfig:
             raise ValueError(f"min_lr_ratio: expected a value in [0, 1], got {self.min_lr_ratio}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision: expected one of {PRECISIONS}, got {self.precision!r}")
         if self.preset not in EstimatorConfig.PRESETS:
             raise ValueError(
                 f"preset: expected one of {EstimatorConfig.PRESETS}, got {self.preset!r}"

@@ -168,6 +168,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     if len(probe) == 0:
         raise ValueError(f"data: no pairs of obj_id {cfg.obj_id} in {list(cfg.data)}")
     model = build_estimator(cfg, obj, probe.mean_object_depth).to(device)
+    model.set_precision(cfg.precision)  # convolutions in bf16 where supported (autocast)
     torch.manual_seed(cfg.seed + 1 + rank)  # distinct augmentation/jitter streams per rank
     est_cfg = model.config
     size = (est_cfg.image_width, est_cfg.image_height)

@@ -1,0 +1,105 @@
+"""Training throughput as the loop runs it: pairs per second, data loading included.
+
+One measurement, :func:`train_throughput`: a ``PairDataset`` with augmentation read through a
+``DataLoader`` (``num_workers`` processes keep it ahead of the trainer, as in training), then
+``batch_to_model``, forward, loss, backward, gradient clipping and an AdamW step -- the body of
+``training.loop`` -- timed over ``steps`` steps after ``warmup`` untimed ones.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import torch
+from torch.utils.data import DataLoader, RandomSampler
+
+from estimator.data import PairDataset
+from estimator.model import TwoViewEstimator
+from estimator.training.inputs import batch_to_model
+
+__all__ = ["Throughput", "train_throughput"]
+
+
+class Throughput(NamedTuple):
+    """What :func:`train_throughput` measured.
+
+    Attributes:
+        pairs_per_s: training pairs per second (wall time, data loading included).
+        step_s: mean wall seconds per optimizer step.
+        precision: the precision the convolutions ran in (``"fp32"`` or ``"bf16"``).
+        steps: timed steps.
+        batch_size: pairs per step.
+        num_workers: data-loader processes.
+    """
+
+    pairs_per_s: float
+    step_s: float
+    precision: str
+    steps: int
+    batch_size: int
+    num_workers: int
+
+
+def train_throughput(
+    model: TwoViewEstimator,
+    data: Sequence[str | os.PathLike],
+    obj_id: int,
+    batch_size: int = 4,
+    steps: int = 20,
+    warmup: int = 3,
+    num_workers: int = 1,
+    center_jitter_m: float = 0.03,
+) -> Throughput:
+    """Time training steps of ``model`` (in its own precision) on BOP splits ``data``.
+
+    Args:
+        model: the estimator (trained in place: pass a copy you can spare).
+        data: BOP split folders with pairs of ``obj_id``.
+        obj_id: the object's BOP id.
+        batch_size: pairs per step.
+        steps: timed steps.
+        warmup: untimed steps first (allocator, oneDNN primitive caches, loader start-up).
+        num_workers: data-loader processes (0: load in the training process).
+        center_jitter_m: the initial centre's jitter, as in training.
+
+    Returns:
+        Throughput.
+    """
+    cfg = model.config
+    size = (cfg.image_width, cfg.image_height)
+    ds = PairDataset([str(d) for d in data], obj_id, size, augment=True)
+    if len(ds) == 0:
+        raise ValueError(f"data: no pairs of obj_id {obj_id} in {list(map(str, data))}")
+    sampler = RandomSampler(ds, replacement=True, num_samples=(steps + warmup) * batch_size)
+    loader = DataLoader(ds, batch_size, sampler=sampler, num_workers=num_workers, drop_last=True)
+    device = model.keypoints_obj.device
+    optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    model.train()
+    batches = iter(loader)
+    t0 = 0.0
+    try:
+        for i, batch in enumerate(itertools.islice(batches, steps + warmup)):
+            if i == warmup:
+                t0 = time.perf_counter()  # the loader's next batch is timed from here on
+            inp, tgt = batch_to_model(batch, model, device, center_jitter_m)
+            terms = model.loss(model(inp), tgt)
+            optimizer.zero_grad(set_to_none=True)
+            terms.total.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            optimizer.step()
+        elapsed = time.perf_counter() - t0
+    finally:
+        model.eval()
+        del batches
+    return Throughput(
+        steps * batch_size / elapsed,
+        elapsed / steps,
+        model.precision,
+        steps,
+        batch_size,
+        num_workers,
+    )
