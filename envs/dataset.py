@@ -144,18 +144,17 @@ def load_target(
     Returns:
         The object and its BOP id: the LM-O id, or ``1 + index`` in ``builtin_object_names()``.
     """
-    from envs.objects import builtin_object, builtin_object_names
+    from envs.objects import builtin_object_names, resolve_object
 
-    if object_name.startswith("lmo:"):
-        try:
-            obj_id = int(object_name[4:])
-        except ValueError as e:
-            raise ValueError(f"object_name: expected lmo:<integer id>, got {object_name!r}") from e
-        if not Path(lmo_models_dir).is_dir():
-            raise FileNotFoundError(f"{lmo_models_dir}: LM-O models folder not found")
-        return ObjectModel.from_bop(lmo_models_dir, obj_id), obj_id
     names = builtin_object_names()
-    return builtin_object(object_name), names.index(object_name) + 1
+    if not object_name.startswith("lmo:") and object_name not in names:
+        raise ValueError(
+            f"object_name: expected one of {names} or lmo:<obj_id>, got {object_name!r}"
+        )
+    obj = resolve_object(object_name, lmo_models_dir=lmo_models_dir)
+    if object_name.startswith("lmo:"):
+        return obj, int(object_name[4:])
+    return obj, names.index(object_name) + 1
 
 
 def occluded_scene_config(config: SceneConfig) -> SceneConfig:

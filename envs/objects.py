@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -21,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from estimator.geometry import make_transform
 from estimator.mesh import VisualPart, rotations_about_axis
-from estimator.objects import ObjectModel
+from estimator.objects import ObjectModel, default_lmo_dir
 
 Part = tuple[trimesh.Trimesh, tuple[float, float, float, float]]
 """A primitive mesh (metres) and its RGBA colour in [0, 1]."""
@@ -253,4 +254,45 @@ def builtin_object(name: str) -> ObjectModel:
         symmetries=symmetries,
         visual_parts=visual_parts,
         collision_parts=[np.asarray(m.vertices) for m in meshes],
+    )
+
+
+def resolve_object(
+    obj: str | Path | ObjectModel, units: str = "m", lmo_models_dir: str | Path | None = None
+) -> ObjectModel:
+    """An ``ObjectModel`` from a built-in name, ``"lmo:<id>"``, a mesh path or a model.
+
+    Args:
+        obj: the object specification.
+        units: units of a mesh file ("m", "cm" or "mm").
+        lmo_models_dir: the LM-O ``models`` folder for ``"lmo:<id>"`` (default: the shared
+            LM-O data, ``estimator.objects.default_lmo_dir()``).
+
+    Returns:
+        The object model.
+    """
+    if isinstance(obj, ObjectModel):
+        return obj
+    if isinstance(obj, str) and obj in builtin_object_names():
+        return builtin_object(obj)
+    if isinstance(obj, str) and obj.startswith("lmo:"):
+        try:
+            obj_id = int(obj[4:])
+        except ValueError as e:
+            raise ValueError(f"object: expected lmo:<integer id>, got {obj!r}") from e
+        if lmo_models_dir is None:
+            root = default_lmo_dir()
+            if root is None:
+                raise ValueError(
+                    f"object: {obj!r} needs the LM-O data (../shared/data/lmo), not found"
+                )
+            lmo_models_dir = Path(root) / "models"
+        if not Path(lmo_models_dir).is_dir():
+            raise FileNotFoundError(f"{lmo_models_dir}: LM-O models folder not found")
+        return ObjectModel.from_bop(lmo_models_dir, obj_id)
+    if isinstance(obj, (str, Path)) and Path(obj).is_file():
+        return ObjectModel.from_file(obj, units=units)
+    raise ValueError(
+        f"object: expected a built-in name {builtin_object_names()}, 'lmo:<id>', a mesh file "
+        f"or an ObjectModel, got {obj!r}"
     )

@@ -118,6 +118,7 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.camera import look_at, sample_view_on_cap
+from envs.objects import resolve_object
 from envs.rendering import crop_square, draw_model_points, put_label, tile_horizontal
 from envs.scene import SceneConfig, TabletopScene
 from estimator import metrics
@@ -151,37 +152,6 @@ class MoveResult(NamedTuple):
     add_s: float
     err: float
     is_success: bool
-
-
-def resolve_object(obj: str | Path | ObjectModel, units: str = "m") -> ObjectModel:
-    """An ``ObjectModel`` from a built-in name, ``"lmo:<id>"``, a mesh path or a model.
-
-    Args:
-        obj: the object specification.
-        units: units of a mesh file ("m", "cm" or "mm").
-
-    Returns:
-        The object model.
-    """
-    from envs.objects import builtin_object, builtin_object_names
-
-    if isinstance(obj, ObjectModel):
-        return obj
-    if isinstance(obj, str) and obj in builtin_object_names():
-        return builtin_object(obj)
-    if isinstance(obj, str) and obj.startswith("lmo:"):
-        from estimator.objects import default_lmo_dir
-
-        root = default_lmo_dir()
-        if root is None:
-            raise ValueError(f"object: {obj!r} needs the LM-O data (../shared/data/lmo), not found")
-        return ObjectModel.from_bop(Path(root) / "models", int(obj.split(":", 1)[1]))
-    if isinstance(obj, (str, Path)) and Path(obj).is_file():
-        return ObjectModel.from_file(obj, units=units)
-    raise ValueError(
-        f"object: expected a built-in name {builtin_object_names()}, 'lmo:<id>', a mesh file "
-        f"or an ObjectModel, got {obj!r}"
-    )
 
 
 class TabletopEnv(gym.Env):

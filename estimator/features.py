@@ -190,6 +190,9 @@ class FeatureNet(nn.Module):
         y = self.conv8s(torch.cat([_upsample_to(deep, x8s), x8s], 1))  # (B, 2w, H/8, W/8)
         quarter = self.conv4s(torch.cat([_upsample_to(y, x4s), x4s], 1))  # (B, C_q, H/4, W/4)
         half = self.conv2s(torch.cat([_upsample_to(quarter, x2s), x2s], 1))  # (B, C_f, H/2, W/2)
+        # the image in the decoder's dtype: under bf16 autocast a float32 image would promote
+        # the full-resolution concatenation to float32 (convraw casts its input to bf16 anyway)
+        image = image.to(half.dtype)
         full = self.convraw(torch.cat([_upsample_to(half, image), image], 1))  # (B, C_f, H, W)
         return ViewFeatures(full, quarter, self.seg_head(full), self.vertex_head(full))
 

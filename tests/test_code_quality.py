@@ -19,6 +19,7 @@ PURE_MODULES = (
     "estimator.imaging",
     "estimator.types",
     "estimator.volume",
+    "estimator.evaluation.intervals",
     "estimator.analytic",
     "estimator.bop",
     "envs.camera",

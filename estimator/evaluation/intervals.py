@@ -1,0 +1,114 @@
+"""95 % bootstrap intervals over scenes (or episodes), and of paired differences.
+
+Pairs from one scene are not independent (same objects, lighting, distractors), so the
+bootstrap resamples whole groups (scenes), as the paper's held-out protocol calls for.
+Pure NumPy, seeded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Interval", "bootstrap_mean", "paired_difference"]
+
+
+class Interval(NamedTuple):
+    """A statistic with its bootstrap interval.
+
+    Attributes:
+        value: the statistic on the data.
+        low: lower end of the interval.
+        high: upper end of the interval.
+        n: number of values.
+        groups: number of groups resampled.
+    """
+
+    value: float
+    low: float
+    high: float
+    n: int
+    groups: int
+
+    def format(self, scale: float = 100.0, digits: int = 1) -> str:
+        """``"value [low, high]"`` scaled (default: fractions as percent)."""
+        v, lo, hi = (f"{scale * x:.{digits}f}" for x in (self.value, self.low, self.high))
+        return f"{v} [{lo}, {hi}]"
+
+
+def _grouped(values: np.ndarray, groups: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    values = np.asarray(values, np.float64)
+    if values.ndim != 1 or values.size == 0:
+        raise ValueError(f"values: expected a non-empty (n,) array, got shape {values.shape}")
+    keys = np.asarray([str(g) for g in groups])
+    if keys.shape != values.shape:
+        raise ValueError(f"groups: expected {values.shape[0]} labels, got {keys.shape[0]}")
+    _, inverse = np.unique(keys, return_inverse=True)
+    sums = np.bincount(inverse, weights=values)  # (G,)
+    counts = np.bincount(inverse).astype(np.float64)  # (G,)
+    return sums, counts
+
+
+def bootstrap_mean(
+    values: Sequence[float] | np.ndarray,
+    groups: Sequence | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> Interval:
+    """The mean of ``values`` with a percentile bootstrap interval resampling ``groups``.
+
+    Args:
+        values: (n,) per-pair values (e.g. 1.0 for a success, 0.0 for a failure).
+        groups: (n,) group label of each value (e.g. ``(split, scene_id)``); None: each value
+            its own group.
+        n_boot: bootstrap resamples.
+        seed: the resampling seed.
+        level: coverage of the interval.
+
+    Returns:
+        Interval of the mean (the pooled mean of the resampled groups' values).
+
+    Example:
+        >>> iv = bootstrap_mean([1, 1, 0, 0], groups=["a", "a", "b", "b"], n_boot=200)
+        >>> iv.value, iv.groups
+        (0.5, 2)
+    """
+    values = np.asarray(values, np.float64)
+    groups = range(len(values)) if groups is None else groups
+    sums, counts = _grouped(values, groups)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(sums), (n_boot, len(sums)))  # (n_boot, G)
+    means = sums[idx].sum(1) / counts[idx].sum(1)  # (n_boot,)
+    a = (1.0 - level) / 2.0
+    lo, hi = np.quantile(means, [a, 1.0 - a])
+    return Interval(float(values.mean()), float(lo), float(hi), int(values.size), len(sums))
+
+
+def paired_difference(
+    a: Sequence[float] | np.ndarray,
+    b: Sequence[float] | np.ndarray,
+    groups: Sequence | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> Interval:
+    """``mean(a - b)`` over paired values with a bootstrap interval resampling ``groups``.
+
+    Args:
+        a: (n,) values of method A on the pairs.
+        b: (n,) values of method B on the same pairs, in the same order.
+        groups: (n,) group labels (scenes); None: each pair its own group.
+        n_boot: bootstrap resamples.
+        seed: the resampling seed.
+        level: coverage of the interval.
+
+    Returns:
+        Interval of the mean difference; an interval excluding 0 means A and B differ.
+    """
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"b: expected the shape of a {a.shape}, got {b.shape}")
+    return bootstrap_mean(a - b, groups, n_boot, seed, level)

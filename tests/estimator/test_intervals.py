@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from estimator.evaluation.intervals import bootstrap_mean, paired_difference
+
+
+def test_bootstrap_resamples_whole_groups():
+    # two scenes: one all successes, one all failures -> resampled means are 0, 0.5 or 1
+    iv = bootstrap_mean([1, 1, 1, 0, 0, 0], groups=[0, 0, 0, 1, 1, 1], n_boot=500, seed=1)
+    assert iv.value == 0.5 and iv.groups == 2 and iv.n == 6
+    assert iv.low == 0.0 and iv.high == 1.0
+    # the same values as independent pairs give a narrower interval
+    ind = bootstrap_mean([1, 1, 1, 0, 0, 0], n_boot=500, seed=1)
+    assert ind.high - ind.low < 1.0
+
+
+def test_interval_covers_the_true_mean_about_95_percent():
+    rng = np.random.default_rng(0)
+    hits = 0
+    for s in range(200):
+        x = rng.random(60) < 0.3
+        iv = bootstrap_mean(x.astype(float), n_boot=400, seed=s)
+        hits += iv.low <= 0.3 <= iv.high
+    assert 0.88 <= hits / 200 <= 0.99
+
+
+def test_paired_difference():
+    a = np.array([1, 1, 0, 1, 1, 0, 1, 1.0])
+    b = np.array([0, 1, 0, 0, 1, 0, 0, 1.0])
+    iv = paired_difference(a, b, groups=[0, 0, 1, 1, 2, 2, 3, 3], n_boot=500)
+    assert iv.value == pytest.approx(0.375)
+    assert iv.low >= 0.0  # A is never worse in any scene
+    assert iv.format() == f"37.5 [{100 * iv.low:.1f}, {100 * iv.high:.1f}]"
+    with pytest.raises(ValueError, match="b: expected the shape"):
+        paired_difference(a, b[:3])
+    with pytest.raises(ValueError, match="groups"):
+        bootstrap_mean(a, groups=[0, 1])
+
+
+def test_compare_matches_pairs_across_evaluations():
+    from estimator.evaluation.compare import compare
+
+    def rec(method, scene, im, success, split="test"):
+        return dict(dataset="d", split=split, obj_id=1, scene_id=scene, im_id=im,
+                    im_id_query=im + 1, method=method, success=success)  # fmt: skip
+
+    a = [rec("ours", s, i, True) for s in range(3) for i in range(2)]
+    b = [rec("ours", s, i, s == 0) for s in range(3) for i in range(2)] + [rec("ours", 9, 0, True)]
+    rows = compare(a, b, n_boot=300)
+    assert [r.split for r in rows] == ["d/test", "all"]
+    assert rows[-1].pairs == 6  # scene 9 is only in B
+    assert rows[-1].a.value == 1.0 and rows[-1].b.value == pytest.approx(1 / 3)
+    assert rows[-1].diff.value == pytest.approx(2 / 3) and rows[-1].diff.groups == 3
+    with pytest.raises(ValueError, match="no pairs shared"):
+        compare(a, b, method_b="other")
