@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -62,7 +64,7 @@ def test_bf16_keypoints_agree_with_fp32_on_the_shipped_checkpoint():
     from estimator.loading import load_estimator
     from estimator.types import Pair
 
-    est = load_estimator("checkpoints/estimator-mug.pt")
+    est = load_estimator(Path(__file__).resolve().parents[2] / "checkpoints" / "estimator-mug.pt")
     scene = TabletopScene("mug", SceneConfig(width=160, height=120, max_distractors=2))
     try:
         worst = []
