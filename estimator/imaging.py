@@ -13,7 +13,7 @@ import numpy as np
 
 from estimator.geometry import scale_intrinsics
 
-__all__ = ["as_array", "check_rgb", "resize_mask", "resize_rgb", "resize_with_K"]
+__all__ = ["as_array", "check_rgb", "crop_with_K", "resize_mask", "resize_rgb", "resize_with_K"]
 
 
 def as_array(x: Any, name: str) -> np.ndarray:
@@ -87,3 +87,50 @@ def resize_with_K(
     if (w, h) == (W, H):
         return rgb, np.asarray(K, np.float64)
     return resize_rgb(rgb, size), scale_intrinsics(np.asarray(K, np.float64), W / w, H / h)
+
+
+def crop_with_K(
+    rgb: np.ndarray,
+    K: np.ndarray,
+    box: tuple[float, float, float, float],
+    size: tuple[int, int],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cut a box out of an image, resample it to ``size`` and return the crop's intrinsics.
+
+    The box is in the image's continuous pixel coordinates (pixel centres at integers, so the
+    whole image is ``(-0.5, -0.5, w - 0.5, h - 0.5)``) and may reach outside the image
+    (filled with 0). Crop pixel ``(i, j)`` samples the image at
+    ``(u0 + (i + 0.5) / sx, v0 + (j + 0.5) / sy)`` with ``sx = W / (u1 - u0)``,
+    ``sy = H / (v1 - v0)`` (bilinear), i.e. the affine map ``u' = sx (u - u0) - 0.5``; the
+    crop's intrinsics are that map applied to ``K``, so a 3D point projects to the same crop
+    pixel through them as through ``K`` and the map.
+
+    Args:
+        rgb: (h, w, 3) or (h, w) image.
+        K: (3, 3) intrinsics of ``rgb``.
+        box: (u0, v0, u1, v1) with ``u1 > u0`` and ``v1 > v0``, pixels of ``rgb``.
+        size: (W, H) of the crop, pixels.
+
+    Returns:
+        ((H, W, 3) or (H, W) crop, (3, 3) intrinsics of the crop).
+
+    Example:
+        >>> K = np.array([[100.0, 0, 49.5], [0, 100.0, 39.5], [0, 0, 1]])
+        >>> img = np.zeros((80, 100, 3), np.uint8)
+        >>> crop, Kc = crop_with_K(img, K, (19.5, 9.5, 79.5, 69.5), (30, 30))
+        >>> crop.shape, Kc[0].tolist(), Kc[1].tolist()
+        ((30, 30, 3), [50.0, 0.0, 14.5], [0.0, 50.0, 14.5])
+    """
+    u0, v0, u1, v1 = (float(x) for x in box)
+    W, H = int(size[0]), int(size[1])
+    if not (np.isfinite([u0, v0, u1, v1]).all() and u1 > u0 and v1 > v0):
+        raise ValueError(f"box: expected finite (u0, v0, u1, v1) with u1 > u0, v1 > v0, got {box}")
+    if W < 1 or H < 1:
+        raise ValueError(f"size: expected a positive (W, H), got {size}")
+    sx, sy = W / (u1 - u0), H / (v1 - v0)
+    A = np.array([[sx, 0.0, -sx * u0 - 0.5], [0.0, sy, -sy * v0 - 0.5]])  # image -> crop pixels
+    crop = cv2.warpAffine(
+        np.ascontiguousarray(rgb), A, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+    )
+    K_crop = np.vstack([A, [0.0, 0.0, 1.0]]) @ np.asarray(K, np.float64)  # (3, 3)
+    return crop, K_crop
