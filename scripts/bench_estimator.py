@@ -132,7 +132,9 @@ def _profile(fast: torch.nn.Module, precisions: list[str], batch: int) -> None:
         model = copy.deepcopy(fast).set_precision(p)
         jobs = {
             "training step": lambda m=model: eb.train_step_time(m, batch, 2),
-            "predict": lambda m=model: eb.bench_predict(m, pair, 3),
+            "predict": lambda m=model: [
+                m.predict(pair.ref, pair.query, pair.K, pair.T_query_ref) for _ in range(5)
+            ],
         }
         for name, job in jobs.items():
             with profile(activities=[ProfilerActivity.CPU]) as prof:

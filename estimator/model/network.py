@@ -139,14 +139,18 @@ class TwoViewEstimator(nn.Module):
             images: (B, 3, H, W) float, :func:`~estimator.features.normalize_rgb`-normalised.
 
         Returns:
-            ViewFeatures, float32 (the volume samples them at float32 positions).
+            ViewFeatures, float32 (the volume samples them at float32 positions); in bf16
+            inference (:meth:`_use_fused`) the vertex field stays bf16.
         """
         if self._use_fused():
             net = self._fused.get(self, "feature_net")
-            feats = net(images.to(torch.bfloat16))
-        else:
-            with precision_lib.autocast(self.precision, images.device.type):
-                feats = self.feature_net(images)
+            f = net(images.to(torch.bfloat16))
+            # the vector field is only voted on (baselines, in float32 there): left in bf16
+            return ViewFeatures(
+                f.full.float(), f.quarter.float(), f.seg_logits.float(), f.vertex_field
+            )
+        with precision_lib.autocast(self.precision, images.device.type):
+            feats = self.feature_net(images)
         return ViewFeatures(*(f.float() for f in feats))
 
     def _use_fused(self) -> bool:
@@ -190,11 +194,11 @@ class TwoViewEstimator(nn.Module):
         # 24^3 cells; a batch of 2 takes oneDNN and is ~2.5x faster in total (measured, 1 thread:
         # 116 ms -> 43 ms for the 24^3 coarse head). Duplicating the sample changes no result
         # (eval BN uses running stats; train BN sees the same mean and variance), only the kernel.
+        if self._use_fused():  # bf16 takes oneDNN at batch 1 too: no duplication (1.45 vs 2.61 ms)
+            head = self._fused.get(self, "coarse_head" if head is self.coarse_head else "fine_head")
+            return head(vol.to(torch.bfloat16, memory_format=torch.channels_last_3d))
         vol = vol.contiguous(memory_format=torch.channels_last_3d)  # layout only
         B, _, D, H, _ = vol.shape
-        if self._use_fused():
-            head = self._fused.get(self, "coarse_head" if head is self.coarse_head else "fine_head")
-            vol = vol.to(torch.bfloat16)
         with precision_lib.autocast(self.precision, vol.device.type):  # log-probs in float32
             if B == 1 and vol.device.type == "cpu":
                 c_min = min(m.in_channels for m in head.modules() if isinstance(m, nn.Conv3d))
