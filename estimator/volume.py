@@ -74,6 +74,7 @@ def sample_view(
     cells_ref: Tensor,
     fill_value: float = 0.0,
     z_min: float = 1e-3,
+    out: Tensor | None = None,
 ) -> Tensor:
     """Sample one view's feature maps at the projections of the cell centres.
 
@@ -88,9 +89,12 @@ def sample_view(
         cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres.
         fill_value: value of cells outside the image or behind the camera.
         z_min: cells with depth ``z <= z_min`` (metres) in this camera count as behind it.
+        out: a (B, sum_i C_i, D, H, W) tensor (any dtype and memory layout) to write the
+            samples into, or None for a new float tensor.
 
     Returns:
-        (B, sum_i C_i, D, H, W) sampled features, in the order of ``feature_maps``.
+        (B, sum_i C_i, D, H, W) sampled features, in the order of ``feature_maps`` (``out``
+        when given).
 
     Raises:
         ValueError: on inconsistent shapes.
@@ -113,7 +117,10 @@ def sample_view(
     dummy = points_cam.new_tensor([0.0, 0.0, 1.0])
     points_safe = torch.where(in_front[..., None], points_cam, dummy)  # (B, P, 3)
     grids: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}  # one projection per resolution
-    out = []
+    if out is None:
+        c_total = sum(int(f.shape[1]) for f in feature_maps)
+        out = feature_maps[0].new_empty(B, c_total, D, H, W)
+    c0 = 0
     for i, fmap in enumerate(feature_maps):
         if fmap.ndim != 4 or fmap.shape[0] != B:
             raise ValueError(
@@ -134,9 +141,10 @@ def sample_view(
         sampled = F.grid_sample(
             fmap, grid.to(fmap.dtype), mode="bilinear", padding_mode="border", align_corners=True
         )  # (B, C, D, H*W)
-        sampled = torch.where(mask, sampled, sampled.new_tensor(fill_value))  # (B, C, D, H*W)
-        out.append(sampled.view(B, C, D, H, W))  # (B, C, D, H, W)
-    return torch.cat(out, dim=1)  # (B, sum C_i, D, H, W)
+        sampled = sampled.masked_fill_(~mask, fill_value)  # (B, C, D, H*W); outside -> fill
+        out[:, c0 : c0 + C] = sampled.view(B, C, D, H, W)  # one pass: dtype and layout of out
+        c0 += C
+    return out  # (B, sum C_i, D, H, W)
 
 
 def build_volume(
@@ -144,6 +152,8 @@ def build_volume(
     image_size: tuple[int, int],
     cells_ref: Tensor,
     fill_value: float = 0.0,
+    dtype: torch.dtype | None = None,
+    channels_last: bool = False,
 ) -> Tensor:
     """The geometric volume: every view's samples concatenated per cell.
 
@@ -154,6 +164,10 @@ def build_volume(
         image_size: (W, H) of the images the ``K`` belong to (the same for all views).
         cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres.
         fill_value: value of cells outside an image or behind its camera.
+        dtype: dtype of the volume (the samples are computed in the maps' dtype and cast
+            on the write); None: the maps' dtype.
+        channels_last: lay the volume out as ``torch.channels_last_3d`` (what the 3D heads
+            run on) instead of contiguous.
 
     Returns:
         (B, C_total, D, H, W) with ``C_total`` the sum of all views' channels, view-major
@@ -161,8 +175,18 @@ def build_volume(
     """
     if not views:
         raise ValueError("views: expected at least one (feature_maps, K, T_cam_ref), got none")
-    samples = [
-        sample_view(fmaps, K, image_size, T_cam_ref, cells_ref, fill_value)
-        for fmaps, K, T_cam_ref in views
-    ]  # each (B, C_v, D, H, W)
-    return torch.cat(samples, dim=1)  # (B, C_total, D, H, W)
+    _check_cells(cells_ref)
+    B, D, H, W, _ = cells_ref.shape
+    c_total = sum(int(f.shape[1]) for fmaps, _, _ in views for f in fmaps)
+    first = views[0][0][0]
+    dtype = first.dtype if dtype is None else dtype
+    if channels_last:  # written channel slice by channel slice into NDHWC memory
+        vol = first.new_empty(B, D, H, W, c_total, dtype=dtype).permute(0, 4, 1, 2, 3)
+    else:
+        vol = first.new_empty(B, c_total, D, H, W, dtype=dtype)
+    c0 = 0
+    for fmaps, K, T_cam_ref in views:
+        c = sum(int(f.shape[1]) for f in fmaps)
+        sample_view(fmaps, K, image_size, T_cam_ref, cells_ref, fill_value, out=vol[:, c0 : c0 + c])
+        c0 += c
+    return vol  # (B, C_total, D, H, W)

@@ -223,7 +223,14 @@ class TwoViewEstimator(nn.Module):
         views: list,
     ) -> LevelOutput:
         cells = volume.make_grid(center_ref, shape, spacing)  # (B, D, H, W, 3)
-        vol = volume.build_volume(views, self.image_size, cells, self.config.fill_value)
+        vol = volume.build_volume(
+            views,
+            self.image_size,
+            cells,
+            self.config.fill_value,
+            dtype=torch.bfloat16 if self._use_fused() else None,  # what the bf16 heads take
+            channels_last=True,  # NDHWC: oneDNN's layout, no reorder before the heads
+        )
         log_probs = self._head(head, vol)  # (B, N, D, H, W)
         kps, spread = keypoints.soft_argmax(log_probs, cells)  # (B, N, 3), (B, N)
         kp_obj = self.keypoints_obj.to(kps.dtype).expand(kps.shape[0], -1, -1)  # (B, N, 3)
