@@ -189,6 +189,8 @@ def heads_time(
 ) -> float:
     """Median seconds of the 3D keypoint heads on ``vols`` (as ``predict`` runs them)."""
     heads = [model.coarse_head] + ([model.fine_head] if model.fine_head is not None else [])
+    if model.precision == "bf16":  # predict builds the volumes in the bf16 heads' layout
+        vols = [v.to(torch.bfloat16, memory_format=torch.channels_last_3d) for v in vols]
 
     def run() -> None:
         with torch.inference_mode():

@@ -74,9 +74,9 @@ def load_estimator(
         ValueError: for an unknown spec, a missing or foreign file, or another object.
     """
     if precision is not None:
-        from estimator.precision import resolve_precision
+        from estimator.precision import check_precision
 
-        resolve_precision(precision)  # a clear error for a bad value, whatever the estimator
+        check_precision(precision)  # a clear error for a bad value, whatever the estimator
     if isinstance(spec, str) and spec == ANALYTIC:
         if object_model is None:
             raise ValueError("object_model: the analytic surrogate needs the target object")
@@ -109,7 +109,7 @@ def _load_checkpoint_file(
     path: Path, object_model: Any, models_dir: str | os.PathLike | None, map_location: str
 ) -> PoseEstimator:
     from estimator.model import EstimatorConfig, TwoViewEstimator
-    from estimator.training.checkpoints import load_checkpoint
+    from estimator.training.checkpoints import CKPT_FORMAT, load_checkpoint
 
     if not path.is_file():
         raise ValueError(f"estimator: no checkpoint file at {path}")
@@ -117,7 +117,7 @@ def _load_checkpoint_file(
         ckpt = load_checkpoint(path, map_location)
     except ValueError as e:
         raise ValueError(f"path: cannot read {path} as a checkpoint: {e}") from e
-    if ckpt.get("format") != "stereopose.train/1":
+    if ckpt.get("format") != CKPT_FORMAT:
         # the caller's check_same_object names a foreign object ("estimator: made for ...")
         return TwoViewEstimator.load(path, None, map_location)
     obj_rec = ckpt["object"]

@@ -1,12 +1,18 @@
 """Numeric precision of the network: ``"bf16"`` on the CPU's (or GPU's) bf16 units, or ``"fp32"``.
 
 Under ``"bf16"`` the convolutions (the 2D feature network and the 3D keypoint heads) run in
-``torch.autocast`` with bfloat16 -- on this project's CPU, AMX-BF16 gives ~7x the float32
-matmul peak. The numerically sensitive parts stay float32 because autocast never reaches
-them: the feature maps are cast back to float32 before the volume is sampled (grid
-coordinates, ``grid_sample`` positions), the heads' logits before the LogSoftmax, and the
-soft-argmax, the solver (SVD / Kabsch) and the losses all run on float32 tensors. Parameters,
-BatchNorm statistics and the optimizer state stay float32 (autocast casts on the fly).
+bfloat16 -- on this project's CPU, AMX-BF16 gives ~6-7x the float32 matmul peak:
+
+* training (and any pass with gradients): ``torch.autocast``; parameters, BatchNorm
+  statistics and the optimizer state stay float32 (autocast casts on the fly);
+* inference without gradients: bf16 copies of the networks with BatchNorm folded in
+  (``estimator.model.fused``); the volume is written in bf16 for the bf16 heads, and the
+  vector field (only voted on, in float32 by the baselines) stays bf16.
+
+In both, the numerically sensitive parts stay float32: the feature maps sampled into the
+volume are float32 and so are the grid coordinates and ``grid_sample`` positions, the heads'
+logits are cast to float32 before the LogSoftmax, and the soft-argmax, the solver (SVD /
+Kabsch) and the losses run on float32 tensors.
 
 ``"auto"`` picks bf16 where the device supports it, checked at run time: a CPU with AMX-BF16 or
 AVX512-BF16 (through oneDNN), a CUDA GPU with bf16 support.
@@ -21,10 +27,17 @@ from collections.abc import Iterator
 
 import torch
 
-__all__ = ["PRECISIONS", "autocast", "bf16_supported", "resolve_precision"]
+__all__ = ["PRECISIONS", "autocast", "bf16_supported", "check_precision", "resolve_precision"]
 
 PRECISIONS = ("auto", "fp32", "bf16")
 """The accepted ``precision`` settings."""
+
+
+def check_precision(precision: str, name: str = "precision") -> str:
+    """``precision`` if it is one of :data:`PRECISIONS`, else a ``ValueError`` naming ``name``."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"{name}: expected one of {PRECISIONS}, got {precision!r}")
+    return precision
 
 
 @functools.lru_cache(maxsize=8)
@@ -62,8 +75,7 @@ def resolve_precision(precision: str, device: torch.device | str = "cpu") -> str
     Raises:
         ValueError: for another value.
     """
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
+    check_precision(precision)
     device_type = torch.device(device).type
     if precision == "fp32":
         return "fp32"

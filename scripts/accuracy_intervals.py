@@ -32,7 +32,10 @@ def main() -> None:
             sel = [
                 r
                 for r in rows
-                if r["method"] == m and r.get("dataset", "") == dataset and r["split"] == split
+                if r["method"] == m
+                and r.get("dataset", "") == dataset
+                and r["split"] == split
+                and r["obj_name"] == name
             ]
             n = len(sel)
             iv = bootstrap_mean(

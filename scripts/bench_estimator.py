@@ -33,6 +33,7 @@ import torch
 from estimator import benchmark as eb
 from estimator import precision as prec_lib
 from estimator.loading import load_estimator
+from estimator.model import EstimatorConfig
 from estimator.training.throughput import train_throughput
 
 
@@ -57,7 +58,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    precisions = [prec_lib.resolve_precision(p) for p in args.precisions]
+    precisions = list(dict.fromkeys(prec_lib.resolve_precision(p) for p in args.precisions))
     peak = {"fp32": eb.matmul_peak()}
     if "bf16" in precisions:
         peak["bf16"] = eb.matmul_peak(dtype=torch.bfloat16)
@@ -71,8 +72,8 @@ def main() -> None:
     )
     rng = np.random.default_rng(0)
     for preset in args.presets:
-        base = load_estimator(args.checkpoint) if args.checkpoint else eb.make_model(preset)
-        if base.config.image_width != eb.make_model(preset).config.image_width:
+        base = load_estimator(args.checkpoint) if args.checkpoint else None
+        if base is None or base.config.image_width != EstimatorConfig.preset(preset).image_width:
             base = eb.make_model(preset)  # --checkpoint is the fast preset's
         pair = eb.random_inputs(base.config, rng)
         reps = args.paper_reps if preset == "paper" else args.reps

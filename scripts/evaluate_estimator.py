@@ -14,6 +14,7 @@ import argparse
 import sys
 
 from estimator.evaluation import METHODS, EvalConfig, run_evaluation
+from estimator.precision import PRECISIONS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--precision",
         default="auto",
-        choices=("auto", "bf16", "fp32"),
+        choices=PRECISIONS,
         help="the network's convolutions (auto: bf16 where the CPU/GPU has bf16 units)",
     )
     a = p.parse_args(argv)

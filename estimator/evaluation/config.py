@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from estimator.evaluation.methods import METHODS
-from estimator.precision import PRECISIONS
+from estimator.precision import check_precision
 
 __all__ = ["EvalConfig"]
 
@@ -44,5 +44,4 @@ class EvalConfig:
             raise ValueError(
                 f"methods: expected a non-empty subset of {METHODS}, got {bad or '()'}"
             )
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision: expected one of {PRECISIONS}, got {self.precision!r}")
+        check_precision(self.precision)

@@ -39,12 +39,13 @@ METHODS = (
 
 
 def _variant(estimator: TwoViewEstimator, **changes: Any) -> TwoViewEstimator:
-    """A copy of ``estimator`` with config ``changes`` and the same weights, in eval mode."""
+    """A copy of ``estimator`` with config ``changes``, its weights and precision, eval mode."""
     config = dataclasses.replace(estimator.config, **changes)
     model = TwoViewEstimator(config, estimator.object_model)
     missing, _ = model.load_state_dict(estimator.state_dict(), strict=False)
     if missing:
         raise RuntimeError(f"ablation {changes}: weights missing for {missing[:3]}")
+    model.set_precision(estimator.precision_request)
     return model.to(estimator.keypoints_obj.device).eval()
 
 

@@ -7,9 +7,11 @@ every weight on every call) and no BatchNorm pass over the activations. Measured
 project's CPU (1 thread, the fast preset): the feature network on two 160x120 images 14.2 ms
 with autocast -> 7.4 ms folded in bf16.
 
-The copies are rebuilt whenever a parameter or buffer changes (their ``_version`` counters,
-which every in-place update such as an optimizer step or ``load_state_dict`` bumps), so they
-never serve stale weights. Training never uses them: BatchNorm needs batch statistics there.
+Each copy is rebuilt whenever a parameter or buffer of its sub-network changes: their
+storage or ``_version`` counters, which optimizer steps, ``load_state_dict``, ``.to()`` and
+in-place updates under ``no_grad`` all change. (A write through ``param.data`` bypasses the
+version counter; call ``FusedCache.clear`` after one.) Training never uses the copies:
+BatchNorm needs batch statistics there.
 """
 
 from __future__ import annotations
@@ -58,20 +60,24 @@ class FusedCache:
     """bf16 folded copies of a model's sub-networks, rebuilt when the weights change."""
 
     def __init__(self) -> None:
-        self._key: tuple | None = None
-        self._copies: dict[str, nn.Module] = {}
+        self._copies: dict[str, tuple[tuple, nn.Module]] = {}  # name -> (state key, copy)
 
     @staticmethod
-    def _state_key(model: nn.Module) -> tuple:
-        tensors = list(model.parameters()) + list(model.buffers())
+    def _state_key(net: nn.Module) -> tuple:
+        tensors = list(net.parameters()) + list(net.buffers())
         return tuple((t.data_ptr(), t._version) for t in tensors) + (str(tensors[0].device),)
 
+    def clear(self) -> None:
+        """Drop every copy (after writing weights through ``param.data``)."""
+        self._copies = {}
+
     def get(self, model: nn.Module, name: str) -> nn.Module:
-        """The folded bf16 copy of ``getattr(model, name)`` for the model's current weights."""
-        key = self._state_key(model)
-        if key != self._key:
-            self._copies, self._key = {}, key
-        if name not in self._copies:
+        """The folded bf16 copy of ``getattr(model, name)`` for its current weights."""
+        net = getattr(model, name)
+        key = self._state_key(net)  # this sub-network's tensors only
+        entry = self._copies.get(name)
+        if entry is None or entry[0] != key:
             with torch.inference_mode(False), torch.no_grad():  # plain tensors, usable anywhere
-                self._copies[name] = fold_batch_norms(getattr(model, name)).to(torch.bfloat16)
-        return self._copies[name]
+                entry = (key, fold_batch_norms(net).to(torch.bfloat16))
+            self._copies[name] = entry
+        return entry[1]

@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 from estimator.model import EstimatorConfig
-from estimator.precision import PRECISIONS
+from estimator.precision import check_precision
 
 __all__ = ["RESUME_MAY_DIFFER", "TrainConfig", "load_config"]
 
@@ -118,8 +118,7 @@ class TrainConfig:
             raise ValueError(f"min_lr_ratio: expected a value in [0, 1], got {self.min_lr_ratio}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision: expected one of {PRECISIONS}, got {self.precision!r}")
+        check_precision(self.precision)
         if self.preset not in EstimatorConfig.PRESETS:
             raise ValueError(
                 f"preset: expected one of {EstimatorConfig.PRESETS}, got {self.preset!r}"

@@ -69,6 +69,11 @@ def train_throughput(
     Returns:
         Throughput.
     """
+    if steps < 1 or warmup < 0 or batch_size < 1:
+        raise ValueError(
+            f"steps, warmup, batch_size: expected >= 1, >= 0, >= 1, got {steps}, {warmup}, "
+            f"{batch_size}"
+        )
     cfg = model.config
     size = (cfg.image_width, cfg.image_height)
     ds = PairDataset([str(d) for d in data], obj_id, size, augment=True)
@@ -78,9 +83,10 @@ def train_throughput(
     loader = DataLoader(ds, batch_size, sampler=sampler, num_workers=num_workers, drop_last=True)
     device = model.keypoints_obj.device
     optimizer = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    was_training = model.training
     model.train()
     batches = iter(loader)
-    t0 = 0.0
+    t0 = time.perf_counter()
     try:
         for i, batch in enumerate(itertools.islice(batches, steps + warmup)):
             if i == warmup:
@@ -93,7 +99,7 @@ def train_throughput(
             optimizer.step()
         elapsed = time.perf_counter() - t0
     finally:
-        model.eval()
+        model.train(was_training)
         del batches
     return Throughput(
         steps * batch_size / elapsed,

@@ -184,3 +184,13 @@ def test_precision_settings_are_checked_at_every_entry_point(box):
     net = TwoViewEstimator(EstimatorConfig.preset("tiny"), box)
     assert load_estimator(net, precision="fp32").precision == "fp32"
     assert load_estimator(net).precision == "fp32"  # None keeps the estimator's own setting
+
+
+def test_evaluation_methods_keep_the_requested_precision(box):
+    from estimator.evaluation import EvalConfig
+    from estimator.evaluation.methods import make_methods
+
+    net = TwoViewEstimator(EstimatorConfig.preset("tiny"), box).set_precision("fp32")
+    methods = make_methods(net, EvalConfig(num_hypotheses=8))
+    for name in ("ours", "ours_coarse", "ours_svd"):
+        assert methods[name].precision == "fp32", name
