@@ -87,14 +87,24 @@ def matmul_peak(
     clock: Clock = time.perf_counter,
     dtype: torch.dtype = torch.float32,
 ) -> float:
-    """GFLOP/s of an ``n`` x ``n`` matmul in ``dtype`` (median of ``reps``), torch's threads.
+    """Peak GFLOP/s of an ``n`` x ``n`` matmul in ``dtype``: the fastest of ``reps`` calls.
 
-    ``torch.bfloat16`` measures the bf16 matrix units (AMX-BF16 on this project's CPU).
+    The fastest call, not the median: a peak is what the units can do, and on a shared
+    machine the median drifts with the neighbours' load. ``torch.bfloat16`` measures the
+    bf16 matrix units (AMX-BF16 on this project's CPU). Torch's thread count.
     """
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     with torch.inference_mode():
-        dt = median_time(lambda: a @ b, reps, clock=clock)
-    return 2 * n**3 / dt / 1e9
+        for _ in range(3):
+            a @ b
+        best = min(_timed(lambda: a @ b, clock) for _ in range(reps))
+    return 2 * n**3 / best / 1e9
+
+
+def _timed(fn: Callable[[], Any], clock: Clock) -> float:
+    t0 = clock()
+    fn()
+    return clock() - t0
 
 
 def make_model(preset: str, object_model: ObjectModel | None = None) -> TwoViewEstimator:

@@ -174,10 +174,10 @@ def estimator_rows(config: BenchConfig, trained=None, trained_label: str = "") -
     rows: list[Row] = []
     peak = est_bench.matmul_peak(config.matmul_size, reps=5)
     n = config.matmul_size
-    rows.append(Row("estimator", "float32 matmul", "peak", peak, "GFLOP/s", f"{n}^3, median of 5"))
+    rows.append(Row("estimator", "float32 matmul", "peak", peak, "GFLOP/s", f"{n}^3, fastest of 5"))
     peak_bf16 = est_bench.matmul_peak(config.matmul_size, reps=5, dtype=torch.bfloat16)
     rows.append(
-        Row("estimator", "bf16 matmul", "peak", peak_bf16, "GFLOP/s", f"{n}^3, median of 5")
+        Row("estimator", "bf16 matmul", "peak", peak_bf16, "GFLOP/s", f"{n}^3, fastest of 5")
     )
     rng = np.random.default_rng(0)
     data = _resolve(config.data)

@@ -64,7 +64,7 @@ def main() -> None:
         peak["bf16"] = eb.matmul_peak(dtype=torch.bfloat16)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, wall time")
     for p, v in peak.items():
-        print(f"{p} matmul peak (2048^3, median of 10): {v:.1f} GFLOP/s")
+        print(f"{p} matmul peak (2048^3, fastest of 10): {v:.1f} GFLOP/s")
     ref_peak = peak.get("bf16", peak["fp32"])
     print(
         f"\n{'preset':<6} {'prec':<5} {'size':>8} {'predict ms':>10} {'GFLOP':>7} {'GFLOP/s':>8}"
