@@ -19,14 +19,6 @@ needs_bf16 = pytest.mark.skipif(
 )
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def box():
     return ObjectModel.from_mesh(trimesh.creation.box(extents=EXTENTS), name="box", obj_id=3)
