@@ -113,13 +113,17 @@ def _load_checkpoint_file(
 
     if not path.is_file():
         raise ValueError(f"estimator: no checkpoint file at {path}")
+    from estimator import manifest
+    from estimator.model.checkpoint import from_payload
+
+    manifest.verify(path)  # a shipped file must match its recorded SHA-256 before it is read
     try:
-        ckpt = load_checkpoint(path, map_location)
+        ckpt = load_checkpoint(path, map_location)  # read once, weights_only=True
     except ValueError as e:
         raise ValueError(f"path: cannot read {path} as a checkpoint: {e}") from e
     if ckpt.get("format") != CKPT_FORMAT:
         # the caller's check_same_object names a foreign object ("estimator: made for ...")
-        return TwoViewEstimator.load(path, None, map_location)
+        return from_payload(TwoViewEstimator, ckpt, None, map_location, str(path))
     obj_rec = ckpt["object"]
     if object_model is None:
         if models_dir is None:

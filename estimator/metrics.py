@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
+from estimator.geometry import invert_transform
+
 if TYPE_CHECKING:
     from estimator.objects import ObjectModel
 
@@ -123,7 +125,7 @@ def _add_s_tree(T_est: np.ndarray, T_gt: np.ndarray, points: np.ndarray, tree: c
     the estimated object frame, ``inv(T_est) @ T_gt @ x_i``, and their nearest neighbours
     among the (untransformed) model points are the nearest estimated points.
     """
-    T_est_gt = np.linalg.inv(T_est) @ T_gt  # (4, 4) gt object frame -> estimated object frame
+    T_est_gt = invert_transform(T_est) @ T_gt  # (4, 4) gt object frame -> estimated object frame
     dist, _ = tree.query(_apply(T_est_gt, points), k=1)  # (M,)
     return float(np.mean(dist))
 

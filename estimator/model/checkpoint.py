@@ -102,9 +102,33 @@ def load(
             f"path: cannot read {path} as a torch checkpoint (truncated or not a "
             f"{CHECKPOINT_FORMAT} file): {type(e).__name__}: {e}"
         ) from e
+    return from_payload(cls, ckpt, object_model, map_location, str(path))
+
+
+def from_payload(
+    cls: type[TwoViewEstimator],
+    ckpt: Any,
+    object_model: Any = None,
+    map_location: str | torch.device = "cpu",
+    source: str = "checkpoint",
+) -> TwoViewEstimator:
+    """Build an estimator from :func:`save`'s payload, already read with ``weights_only=True``.
+
+    Args:
+        cls: the estimator class to build.
+        ckpt: the loaded payload.
+        object_model: as in :func:`load`.
+        map_location: device for the weights.
+        source: where the payload came from, for the messages.
+
+    Returns:
+        The estimator in eval mode.
+    """
     fmt = ckpt.get("format") if isinstance(ckpt, dict) else None
     if fmt != CHECKPOINT_FORMAT:
-        raise ValueError(f"path: expected a {CHECKPOINT_FORMAT!r} checkpoint, got format {fmt!r}")
+        raise ValueError(
+            f"path: expected a {CHECKPOINT_FORMAT!r} checkpoint, got format {fmt!r} ({source})"
+        )
     config = EstimatorConfig.from_dict(ckpt["config"])
     o = ckpt["object"]
     stored = StoredObject(
