@@ -11,9 +11,19 @@ from typing import Any
 import cv2
 import numpy as np
 
-from estimator.geometry import scale_intrinsics
+from estimator.geometry import check_intrinsics, scale_intrinsics
 
-__all__ = ["as_array", "check_rgb", "crop_with_K", "resize_mask", "resize_rgb", "resize_with_K"]
+__all__ = [
+    "as_array",
+    "check_K",
+    "check_point",
+    "check_rgb",
+    "check_same_camera",
+    "crop_with_K",
+    "resize_mask",
+    "resize_rgb",
+    "resize_with_K",
+]
 
 
 def as_array(x: Any, name: str) -> np.ndarray:
@@ -34,6 +44,55 @@ def check_rgb(name: str, rgb: Any) -> np.ndarray:
     if a.shape[0] < 2 or a.shape[1] < 2:
         raise ValueError(f"{name}: expected an image of at least 2x2 pixels, got {a.shape}")
     return a
+
+
+def check_K(K: Any, image_shape: tuple[int, ...], name: str = "K") -> np.ndarray:
+    """Intrinsics of an image, checked: finite, non-singular, principal point inside it.
+
+    Args:
+        K: (3, 3) intrinsics.
+        image_shape: (H, W, ...) of the image they belong to.
+        name: the argument's name, for the message.
+
+    Returns:
+        (3, 3) float64 intrinsics.
+
+    Raises:
+        ValueError: naming ``name``, for a wrong shape, a singular matrix or a principal
+            point outside the image (K of another resolution).
+    """
+    K = as_array(K, name).astype(np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"{name}: expected shape (3, 3), got {K.shape}")
+    check_intrinsics(name, K)
+    if abs(np.linalg.det(K)) < 1e-12:
+        raise ValueError(f"{name}: expected a non-singular matrix, got det(K) = {np.linalg.det(K)}")
+    h, w = image_shape[:2]
+    if not (-0.5 <= K[0, 2] <= w - 0.5 and -0.5 <= K[1, 2] <= h - 0.5):
+        raise ValueError(
+            f"{name}: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the "
+            f"{w}x{h} images: K is probably for another resolution (rescale it with "
+            "geometry.scale_intrinsics)"
+        )
+    return K
+
+
+def check_point(name: str, point: Any) -> np.ndarray:
+    """A finite (3,) point (e.g. an initial centre, metres), or a ``ValueError`` naming it."""
+    p = as_array(point, name).astype(np.float64)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}: expected a finite (3,) point, got {point!r}")
+    return p
+
+
+def check_same_camera(K_query: Any, K_ref: np.ndarray) -> None:
+    """``ValueError`` unless the query view's intrinsics are the reference's (one camera)."""
+    K_q = as_array(K_query, "query.K").astype(np.float64)
+    if K_q.shape != (3, 3) or not np.allclose(K_q, K_ref):
+        raise ValueError(
+            "query.K: expected the reference's intrinsics (one camera for both views), "
+            f"got {K_q.tolist()} vs {np.asarray(K_ref).tolist()}"
+        )
 
 
 def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -20,8 +20,8 @@ import numpy as np
 import torch
 
 from estimator.baselines.voting import VoteResult, vote_keypoints_2d
-from estimator.geometry import check_intrinsics, check_rigid, scale_intrinsics
-from estimator.imaging import as_array, check_rgb
+from estimator.geometry import check_rigid, scale_intrinsics
+from estimator.imaging import as_array, check_K, check_point, check_rgb
 from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
@@ -128,14 +128,11 @@ class FeatureBaseline:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Checked (reference image, its (3, 3) K, (4, 4) T_query_ref); checks ``center``."""
         rgb = check_rgb("ref.view.rgb", ref.view.rgb)
-        K = as_array(ref.view.K, "ref.view.K").astype(np.float64)
-        check_intrinsics("ref.view.K", K)
+        K = check_K(ref.view.K, rgb.shape, "ref.view.K")
         T_query_ref = as_array(T_query_ref, "T_query_ref").astype(np.float64)
         check_rigid("T_query_ref", T_query_ref)
         if center is not None:
-            c = as_array(center, "center").astype(np.float64)
-            if c.shape != (3,) or not np.all(np.isfinite(c)):
-                raise ValueError(f"center: expected a finite (3,) point, got {center!r}")
+            check_point("center", center)
         return rgb, K, T_query_ref
 
     def _not_found(self, ref: Reference, center: np.ndarray | None) -> Estimate:

@@ -8,7 +8,7 @@ import numpy as np
 
 from estimator.baselines.base import FeatureBaseline
 from estimator.baselines.pnp import late_fusion
-from estimator.imaging import as_array, check_rgb
+from estimator.imaging import check_rgb, check_same_camera
 from estimator.solver import GAMMA1, GAMMA2
 from estimator.types import Estimate, Reference, View
 
@@ -79,11 +79,7 @@ class LateFusionBaseline(FeatureBaseline):
                 f"query.rgb: expected shape {ref_rgb.shape} (as ref.view.rgb), "
                 f"got {query_rgb.shape}"
             )
-        if not np.allclose(as_array(query.K, "query.K").astype(np.float64), K):
-            raise ValueError(
-                "query.K: expected the reference's intrinsics (one camera for both views), "
-                f"got {np.asarray(query.K).tolist()} vs {K.tolist()}"
-            )
+        check_same_camera(query.K, K)
         v_ref, K_field = self._vote(ref.features, K, ref_rgb.shape)
         v_query, _ = self._vote(self.estimator.encode_view(query_rgb), K, query_rgb.shape)
         if not (v_ref.found and v_query.found):

@@ -10,14 +10,21 @@ Conventions: metres, the reference camera's OpenCV frame, ``T_a_b`` maps frame b
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from estimator import geometry
 from estimator.features import ViewFeatures, normalize_rgb
-from estimator.imaging import as_array, check_rgb, resize_rgb
+from estimator.imaging import (
+    as_array,
+    check_K,
+    check_point,
+    check_rgb,
+    check_same_camera,
+    resize_rgb,
+)
 from estimator.model.records import EstimatorOutput
 from estimator.types import Estimate, Reference, View
 
@@ -25,44 +32,12 @@ if TYPE_CHECKING:
     from estimator.model.network import TwoViewEstimator
 
 __all__ = [
-    "check_K",
     "confidence",
     "encode_reference",
     "encode_view",
     "estimate",
     "predict",
 ]
-
-
-def check_K(K: Any, image_shape: tuple[int, ...], name: str = "K") -> np.ndarray:
-    """Intrinsics of an image, checked: finite, non-singular, principal point inside it.
-
-    Args:
-        K: (3, 3) intrinsics.
-        image_shape: (H, W, ...) of the image they belong to.
-        name: the argument's name, for the message.
-
-    Returns:
-        (3, 3) float64 intrinsics.
-
-    Raises:
-        ValueError: naming ``name``, for a wrong shape, a singular matrix or a principal
-            point outside the image (K of another resolution).
-    """
-    K = as_array(K, name).astype(np.float64)
-    if K.shape != (3, 3):
-        raise ValueError(f"{name}: expected shape (3, 3), got {K.shape}")
-    geometry.check_intrinsics(name, K)
-    if abs(np.linalg.det(K)) < 1e-12:
-        raise ValueError(f"{name}: expected a non-singular matrix, got det(K) = {np.linalg.det(K)}")
-    h, w = image_shape[:2]
-    if not (-0.5 <= K[0, 2] <= w - 0.5 and -0.5 <= K[1, 2] <= h - 0.5):
-        raise ValueError(
-            f"{name}: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the "
-            f"{w}x{h} images: K is probably for another resolution (rescale it with "
-            "geometry.scale_intrinsics)"
-        )
-    return K
 
 
 def _device(model: TwoViewEstimator) -> torch.device:
@@ -137,11 +112,7 @@ def estimate(
         Estimate (see :func:`predict`).
     """
     K = np.asarray(ref.view.K, np.float64)
-    if not np.allclose(np.asarray(query.K, np.float64), K):
-        raise ValueError(
-            "query.K: expected the reference's intrinsics (one camera for both views), "
-            f"got {np.asarray(query.K).tolist()} vs {K.tolist()}"
-        )
+    check_same_camera(query.K, K)
     return predict(
         model,
         ref.view.rgb,
@@ -218,9 +189,7 @@ def predict(
             f"T_query_ref: expected a baseline > 1 mm between the cameras, got {baseline:.2e} m"
         )
     if center is not None:
-        center = as_array(center, "center").astype(np.float64)
-        if center.shape != (3,) or not np.all(np.isfinite(center)):
-            raise ValueError(f"center: expected a finite (3,) point, got {center!r}")
+        center = check_point("center", center)
     W, H = model.image_size
     if ref_features is not None:
         want = (1, model.config.full_channels, H, W)

@@ -163,6 +163,12 @@ def test_baselines_implement_the_protocol(kind):
         b.estimate(ref, query_view, pair.T_query_ref, center=np.array([0.0, np.nan, 1.0]))
     with pytest.raises(ValueError, match="T_query_ref"):
         b.estimate(ref, query_view, np.ones((4, 4)))
+    import dataclasses
+
+    K_big = ref_view.K * [[10], [10], [1]]  # intrinsics of a 10x larger image
+    bad = ref._replace(view=dataclasses.replace(ref_view, K=K_big))
+    with pytest.raises(ValueError, match="ref.view.K: principal point"):
+        b.estimate(bad, dataclasses.replace(query_view, K=K_big), pair.T_query_ref)
 
 
 def test_late_fusion_checks_the_query_view():
