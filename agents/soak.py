@@ -240,16 +240,10 @@ def resolve_estimator(
     if spec == ANALYTIC:
         return ANALYTIC, "analytic"
     if spec == "fast" and not Path(fast_checkpoint).is_file():
-        import torch
+        from estimator.benchmark import make_model
 
-        from estimator.model import EstimatorConfig, TwoViewEstimator
-
-        config = EstimatorConfig.preset("fast", **UNTRAINED_FAST_OVERRIDES)
         path = Path(tmp_dir) / f"untrained-fast-{object_name}.pt"
-        model = TwoViewEstimator(config, builtin_object(object_name))
-        with torch.no_grad():  # a non-empty predicted mask: every stage runs (as bench_estimator)
-            model.feature_net.seg_head.bias.fill_(10.0)
-        model.save(path)  # atomic
+        make_model("fast", builtin_object(object_name), **UNTRAINED_FAST_OVERRIDES).save(path)
         return str(path), "untrained-fast"
     path = str(fast_checkpoint) if spec == "fast" else str(spec)
     load_estimator(path, builtin_object(object_name))  # fails early for a bad file or object

@@ -112,9 +112,9 @@ def _estimator(kind: str, estimator: Any) -> Any:
 
         return load_estimator(estimator)
     from envs.objects import builtin_object
-    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.benchmark import make_model
 
-    return TwoViewEstimator(EstimatorConfig.preset("fast"), builtin_object("mug")).eval()
+    return make_model("fast", builtin_object("mug"))  # every stage runs, whatever the weights
 
 
 def _make_env(kind: str, estimator: Any, scene_reuse: int) -> Any:

@@ -107,12 +107,18 @@ def _timed(fn: Callable[[], Any], clock: Clock) -> float:
     return clock() - t0
 
 
-def make_model(preset: str, object_model: ObjectModel | None = None) -> TwoViewEstimator:
+def make_model(
+    preset: str, object_model: ObjectModel | None = None, **overrides: Any
+) -> TwoViewEstimator:
     """An untrained model (seed 0) of ``preset`` whose predicted mask is never empty.
+
+    The one "untrained model" of the benchmarks and the soak test: with the segmentation
+    bias forced positive every stage of ``predict`` runs, whatever the random weights.
 
     Args:
         preset: ``EstimatorConfig.preset`` name.
         object_model: the model's object (default: a 10 x 8 x 6 cm box).
+        **overrides: ``EstimatorConfig`` fields to replace.
     """
     obj = object_model
     if obj is None:
@@ -120,7 +126,7 @@ def make_model(preset: str, object_model: ObjectModel | None = None) -> TwoViewE
 
         obj = ObjectModel.from_mesh(trimesh.creation.box(extents=(0.1, 0.08, 0.06)), name="box")
     torch.manual_seed(0)
-    model = TwoViewEstimator(EstimatorConfig.preset(preset), obj).eval()
+    model = TwoViewEstimator(EstimatorConfig.preset(preset, **overrides), obj).eval()
     with torch.no_grad():
         model.feature_net.seg_head.bias.fill_(10.0)  # a non-empty mask: run every stage
     return model
