@@ -49,11 +49,11 @@ from estimator.training.checkpoints import (
 from estimator.training.config import TrainConfig
 from estimator.training.inputs import (
     SkipSampler,
-    batch_to_model,
     build_estimator,
     models_dir,
     split_scenes,
 )
+from estimator.training.step import train_step
 from estimator.training.validation import ValResult, validate
 
 __all__ = ["TrainResult", "lr_factor", "train"]
@@ -240,16 +240,9 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
         )
         for batch in loader:
             t0 = time.perf_counter()
-            inp, tgt = batch_to_model(batch, model, device, cfg.center_jitter_m)
-            outputs = ddp(inp)
-            terms = model.loss(outputs, tgt)
-            optimizer.zero_grad(set_to_none=True)
-            terms.total.backward()
-            if cfg.grad_clip > 0:
-                gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            else:
-                gnorm = torch.zeros(())
-            optimizer.step()
+            terms, gnorm = train_step(
+                model, ddp, optimizer, batch, device, cfg.center_jitter_m, cfg.grad_clip
+            )
             scheduler.step()
             step += 1
             t_steps += time.perf_counter() - t0

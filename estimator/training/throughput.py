@@ -2,8 +2,8 @@
 
 One measurement, :func:`train_throughput`: a ``PairDataset`` with augmentation read through a
 ``DataLoader`` (``num_workers`` processes keep it ahead of the trainer, as in training), then
-``batch_to_model``, forward, loss, backward, gradient clipping and an AdamW step -- the body of
-``training.loop`` -- timed over ``steps`` steps after ``warmup`` untimed ones.
+``training.step.train_step`` (the body of ``training.loop``: inputs, forward, loss, backward,
+gradient clipping, an AdamW step) timed over ``steps`` steps after ``warmup`` untimed ones.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from torch.utils.data import DataLoader, RandomSampler
 
 from estimator.data import PairDataset
 from estimator.model import TwoViewEstimator
-from estimator.training.inputs import batch_to_model
+from estimator.training.step import train_step
 
 __all__ = ["Throughput", "train_throughput"]
 
@@ -53,6 +53,7 @@ def train_throughput(
     warmup: int = 3,
     num_workers: int = 1,
     center_jitter_m: float = 0.03,
+    grad_clip: float = 5.0,
 ) -> Throughput:
     """Time training steps of ``model`` (in its own precision) on BOP splits ``data``.
 
@@ -65,6 +66,7 @@ def train_throughput(
         warmup: untimed steps first (allocator, oneDNN primitive caches, loader start-up).
         num_workers: data-loader processes (0: load in the training process).
         center_jitter_m: the initial centre's jitter, as in training.
+        grad_clip: the gradient-norm limit, as in training.
 
     Returns:
         Throughput.
@@ -91,12 +93,7 @@ def train_throughput(
         for i, batch in enumerate(itertools.islice(batches, steps + warmup)):
             if i == warmup:
                 t0 = time.perf_counter()  # the loader's next batch is timed from here on
-            inp, tgt = batch_to_model(batch, model, device, center_jitter_m)
-            terms = model.loss(model(inp), tgt)
-            optimizer.zero_grad(set_to_none=True)
-            terms.total.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
-            optimizer.step()
+            train_step(model, model, optimizer, batch, device, center_jitter_m, grad_clip)
         elapsed = time.perf_counter() - t0
     finally:
         model.train(was_training)

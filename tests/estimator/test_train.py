@@ -147,7 +147,9 @@ def _write_cfg(path, root, **kw):
 @pytest.mark.slow
 def test_sigkill_at_random_step_then_resume_finishes(tiny_root, tmp_path):
     out = tmp_path / "killed"
-    cfg_path = _write_cfg(tmp_path / "c.yaml", tiny_root, steps=8, ckpt_every=2, val_every=4)
+    # enough steps that the kill lands mid-run even with fast (bf16) tiny steps
+    steps = 40
+    cfg_path = _write_cfg(tmp_path / "c.yaml", tiny_root, steps=steps, ckpt_every=2, val_every=20)
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(
         _cli(cfg_path, out), env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
@@ -156,10 +158,11 @@ def test_sigkill_at_random_step_then_resume_finishes(tiny_root, tmp_path):
     while not (out / "last.pt").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     time.sleep(random.uniform(0.0, 1.5))  # somewhere in the next steps, maybe mid-write
+    assert proc.poll() is None, "the run finished before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     saved = torch.load(out / "last.pt", weights_only=True)["step"]  # never torn
-    assert 1 <= saved < 8
+    assert 1 <= saved < steps
     r = subprocess.run(
         _cli(cfg_path, out, "--resume"),
         env=env,
@@ -169,8 +172,8 @@ def test_sigkill_at_random_step_then_resume_finishes(tiny_root, tmp_path):
         timeout=600,
     )
     assert r.returncode == 0, r.stdout + r.stderr
-    assert f"start_step={saved} final_step=8" in r.stdout
-    assert torch.load(out / "last.pt", weights_only=True)["step"] == 8
+    assert f"start_step={saved} final_step={steps}" in r.stdout
+    assert torch.load(out / "last.pt", weights_only=True)["step"] == steps
     assert not list(out.glob(".*.tmp"))
     TwoViewEstimator.load(out / "estimator.pt")
 
