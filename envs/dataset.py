@@ -301,7 +301,7 @@ def _write_render_info(split_dir: Path, info: dict) -> None:
     path = split_dir / bop.RENDER_INFO
     info = json.loads(json.dumps(info))  # tuples -> lists, as read back
     if path.is_file():
-        old = json.loads(path.read_text())
+        old = bop.load_json(path)
         if old.get("base_seed") != info["base_seed"]:
             raise ValueError(
                 f"seed: {split_dir} was rendered with base seed {old.get('base_seed')}, got "

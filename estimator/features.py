@@ -59,7 +59,11 @@ def normalize_rgb(rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
         x = x[None]
     if x.ndim != 4 or x.shape[-1] != 3:
         raise ValueError(f"rgb: expected (H, W, 3) or (B, H, W, 3), got {tuple(x.shape)}")
-    x = x.permute(0, 3, 1, 2).float() / 255.0  # (B, 3, H, W)
+    return normalize_unit(x.permute(0, 3, 1, 2).float() / 255.0)  # (B, 3, H, W)
+
+
+def normalize_unit(x: torch.Tensor) -> torch.Tensor:
+    """ImageNet-normalise (B, 3, H, W) RGB images with values in [0, 1] (the network's input)."""
     mean = torch.tensor(IMAGENET_MEAN, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
     std = torch.tensor(IMAGENET_STD, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
     return (x - mean) / std

@@ -109,18 +109,6 @@ class FeatureBaseline:
         ref = self.encode_reference(View(check_rgb("ref_rgb", ref_rgb), K, eye))
         return self.estimate(ref, View(check_rgb("query_rgb", query_rgb), K, eye), T_query_ref)
 
-    def estimate(
-        self,
-        ref: Reference,
-        query: View,
-        T_query_ref: np.ndarray,
-        *,
-        center: np.ndarray | None = None,
-        rng: np.random.Generator | None = None,
-    ) -> Estimate:
-        """The pose in the reference camera (implemented by the subclasses)."""
-        raise NotImplementedError
-
     # ------------------------------------------------------------------ shared steps
 
     def _check(

@@ -83,7 +83,8 @@ class ViewMeta(NamedTuple):
     obj_id: int | None
 
 
-def _load_json(path: Path) -> Any:
+def load_json(path: Path) -> Any:
+    """A JSON file, or a ``BopFormatError`` naming it (corrupt, or not UTF-8)."""
     try:
         with open(path, encoding="utf-8") as f:
             return json.load(f)
@@ -186,11 +187,11 @@ def read_scene_meta(scene_dir: Path | str, obj_id: int | None = None) -> list[Vi
     cam_path = scene_dir / "scene_camera.json"
     if not cam_path.is_file():
         raise FileNotFoundError(f"{cam_path}: required file not found")
-    cameras = _parse_ids(cam_path, _load_json(cam_path))
+    cameras = _parse_ids(cam_path, load_json(cam_path))
     gt_path = scene_dir / "scene_gt.json"
-    gts = _parse_ids(gt_path, _load_json(gt_path)) if gt_path.is_file() else {}
+    gts = _parse_ids(gt_path, load_json(gt_path)) if gt_path.is_file() else {}
     info_path = scene_dir / "scene_gt_info.json"
-    infos = _parse_ids(info_path, _load_json(info_path)) if info_path.is_file() else {}
+    infos = _parse_ids(info_path, load_json(info_path)) if info_path.is_file() else {}
     extra = sorted(set(gts) - set(cameras))
     if extra:
         raise BopFormatError(f"{gt_path}: image ids {extra[:5]} are missing from {cam_path.name}")

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import cv2
 import numpy as np
 
-from estimator.bop.read import _load_json
+from estimator.bop.read import load_json
 from estimator.geometry import check_intrinsics, check_rigid
 from estimator.io import atomic_write_bytes, atomic_write_json
 from estimator.types import View
@@ -279,7 +279,7 @@ def write_models(
     info: dict[str, Any] = {}
     info_path = models_dir / "models_info.json"
     if info_path.is_file():  # keep entries of other objects already written
-        info = _load_json(info_path)
+        info = load_json(info_path)
     for obj, i in zip(objects, ids, strict=True):
         mesh_mm = obj.mesh.copy()
         mesh_mm.apply_scale(1000.0)

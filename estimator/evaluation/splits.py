@@ -8,7 +8,6 @@ native size: uint8 ``rgb`` and its ``K``; each estimator resizes what it needs i
 
 from __future__ import annotations
 
-import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,10 +106,7 @@ def read_render_info(split_dir: str | Path) -> dict[str, Any] | None:
     p = Path(split_dir) / bop.RENDER_INFO
     if not p.is_file():
         return None
-    try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise bop.BopFormatError(f"{p}: corrupt JSON ({e})") from e
+    return bop.load_json(p)
 
 
 def dataset_obj_ids(split_dir: str | Path) -> set[int]:
@@ -120,11 +116,7 @@ def dataset_obj_ids(split_dir: str | Path) -> set[int]:
         p = scene / "scene_gt.json"
         if not p.is_file():
             continue
-        try:
-            gt = json.loads(p.read_text())
-        except json.JSONDecodeError as e:
-            raise bop.BopFormatError(f"{p}: corrupt JSON ({e})") from e
-        for entries in gt.values():
+        for entries in bop.load_json(p).values():
             ids.update(int(e["obj_id"]) for e in entries)
     return ids
 

@@ -16,18 +16,11 @@ import torch
 from torch.utils.data import Sampler
 
 from estimator import bop
-from estimator.features import IMAGENET_MEAN, IMAGENET_STD
+from estimator.features import normalize_unit
 from estimator.model import EstimatorConfig, EstimatorInput, EstimatorTargets, TwoViewEstimator
 from estimator.training.config import TrainConfig
 
 __all__ = ["SkipSampler", "batch_to_model", "build_estimator", "models_dir", "split_scenes"]
-
-
-def _normalize(x: torch.Tensor) -> torch.Tensor:
-    """(B, 3, H, W) RGB in [0, 1] -> ImageNet-normalised (as ``features.normalize_rgb``)."""
-    mean = torch.tensor(IMAGENET_MEAN, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD, dtype=x.dtype, device=x.device).view(1, 3, 1, 1)
-    return (x - mean) / std
 
 
 def batch_to_model(
@@ -63,8 +56,8 @@ def batch_to_model(
         center = torch.where(empty[:, None], true_center, center)
         center = center + torch.randn(center.shape, device="cpu").to(device) * center_jitter_m
     inp = EstimatorInput(
-        _normalize(batch.ref_rgb.to(device)),
-        _normalize(batch.query_rgb.to(device)),
+        normalize_unit(batch.ref_rgb.to(device)),
+        normalize_unit(batch.query_rgb.to(device)),
         K,
         batch.T_query_ref.to(device),
         center,
