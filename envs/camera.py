@@ -1,4 +1,4 @@
-"""Cameras in the OpenCV convention: intrinsics from MuJoCo's fovy, look-at, view sampling.
+"""Cameras in the OpenCV convention: intrinsics from MuJoCo's fovy, look-at (at a pixel), caps.
 
 Conventions (DESIGN.md):
     * Camera frame: OpenCV (x right, y down, z forward). ``T_world_cam`` maps camera-frame
@@ -101,6 +101,87 @@ def look_at(
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return make_transform(np.stack([x, y, z], axis=1), eye_w)
+
+
+def _check_K(K: np.ndarray) -> np.ndarray:
+    K = np.asarray(K, dtype=np.float64)
+    if (
+        K.shape != (3, 3)
+        or not np.all(np.isfinite(K))
+        or K[0, 0] <= 0
+        or K[1, 1] <= 0
+        or not np.allclose(K[2], [0.0, 0.0, 1.0])
+        or K[1, 0] != 0.0
+    ):
+        raise ValueError(f"K: expected (3, 3) pinhole intrinsics with fx, fy > 0, got {K}")
+    return K
+
+
+def pixel_ray(K: np.ndarray, uv: Sequence[float] | np.ndarray) -> np.ndarray:
+    """Unit ray ``K^-1 [u, v, 1]`` of pixel ``uv`` in the camera frame.
+
+    Args:
+        K: (3, 3) intrinsics.
+        uv: (2,) pixel (pixel-centre convention).
+
+    Returns:
+        (3,) float64 unit direction, camera frame (z > 0).
+    """
+    K = _check_K(K)
+    p = np.asarray(uv, dtype=np.float64)
+    if p.shape != (2,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"uv: expected a finite (2,) pixel, got shape {p.shape}: {p}")
+    y = (p[1] - K[1, 2]) / K[1, 1]
+    x = (p[0] - K[0, 2] - K[0, 1] * y) / K[0, 0]  # exact zeros at the principal point
+    ray = np.array([x, y, 1.0])
+    return ray / np.linalg.norm(ray)
+
+
+def _rotation_to_z(ray: np.ndarray) -> np.ndarray:
+    """The minimal rotation (3, 3) taking the unit vector ``ray`` (z > 0) to +z."""
+    axis = np.cross(ray, [0.0, 0.0, 1.0])
+    s = float(np.linalg.norm(axis))
+    if s < 1e-15:
+        return np.eye(3)
+    k = axis / s
+    c = float(ray[2])
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * kx + (1.0 - c) * kx @ kx
+
+
+def look_at_pixel(
+    eye: Sequence[float] | np.ndarray,
+    target: Sequence[float] | np.ndarray,
+    K: np.ndarray,
+    uv: Sequence[float] | np.ndarray,
+    roll_deg: float = 0.0,
+) -> np.ndarray:
+    """Pose of a camera at ``eye`` whose image shows ``target`` exactly at pixel ``uv``.
+
+    ``R_world_cam = R_lookat @ Rz(roll) @ Q``: ``R_lookat`` is :func:`look_at`'s (image up
+    as close to world +z as it gives), ``Rz(roll)`` rolls the camera by ``roll_deg`` about
+    the ray to ``target`` and ``Q`` is the minimal rotation taking the pixel's ray
+    ``K^-1 [u, v, 1]`` to +z. With ``uv`` at the principal point and no roll it is
+    :func:`look_at`.
+
+    Args:
+        eye: (3,) camera centre in the world, metres.
+        target: (3,) world point that must appear at ``uv``, metres.
+        K: (3, 3) intrinsics.
+        uv: (2,) pixel where ``target`` projects (pixel-centre convention).
+        roll_deg: roll about the ray to ``target`` (the look-at camera's +z), degrees.
+
+    Returns:
+        T_world_cam: (4, 4) float64 camera pose (OpenCV camera frame).
+    """
+    if not np.isfinite(roll_deg):
+        raise ValueError(f"roll_deg: expected a finite number of degrees, got {roll_deg}")
+    Q = _rotation_to_z(pixel_ray(K, uv))
+    T = look_at(eye, target)
+    c, s = math.cos(math.radians(roll_deg)), math.sin(math.radians(roll_deg))
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    T[:3, :3] = T[:3, :3] @ Rz @ Q
+    return T
 
 
 def _range(name: str, value: Range, lo: float | None = None, hi: float | None = None):

@@ -1,12 +1,16 @@
 """Render datasets of two-view pairs in the BOP format: scenes as short camera trajectories.
 
 For each scene ``i`` of a split, ``TabletopScene.reset(base_seed + i)`` randomises the
-tabletop and a camera walks ``views_per_scene`` steps on a shell around the target (a
-random walk in 3D whose step lengths, the adjacent-view baselines, are uniform in
-``[min_baseline_m, 2 * mean_baseline_m - min_baseline_m]``: mean 0.17 m and minimum
-0.004 m by default, the paper's statistics). Each camera looks at the target centre with a
-small random offset. Views are written as BOP scene ``i`` (see ``estimator.bop``) and the
-target's mesh into ``{out}/models``.
+tabletop and a camera takes ``views_per_scene`` views of it along a trajectory drawn by
+``envs.viewpoints`` (the sampler the env uses too): the first camera anywhere on a shell
+around the target, aimed so that the target lands anywhere in the central part of the image
+and rolled; each next one either a paper-style step (a random direction, lengths uniform in
+``[min_baseline_m, 2 * mean_baseline_m - min_baseline_m]``, the paper's mean 0.17 m and
+minimum 0.004 m) or an env-style move (the env's displacements, fixating a point off the
+target as the env's query camera does). Views showing less of the target than
+``min_visib_fract`` are re-drawn. Views are written as BOP scene ``i`` (see
+``estimator.bop``) and the target's mesh into ``{out}/models``; ``render_info.json`` records
+the settings and the returned stats the measured baselines.
 
 Seeds: scene ``i`` uses seed ``base_seed + i``. The default base seed is 0 for splits whose
 name starts with ``train`` and 1_000_000 otherwise (``test``, ``test_occluded``, ...), so
@@ -21,18 +25,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from tqdm import tqdm
 
-from envs.camera import look_at
 from envs.scene import SceneConfig, TabletopScene
+from envs.viewpoints import ViewpointConfig, next_camera, sample_camera
 from estimator import bop
 from estimator.geometry import invert_transform
 from estimator.io import atomic_write_json, ensure_writable_dir
@@ -40,62 +42,14 @@ from estimator.objects import ObjectModel
 
 __all__ = [
     "DatasetStats",
-    "TrajectoryConfig",
     "default_base_seed",
     "load_target",
     "occluded_scene_config",
     "render_dataset",
-    "sample_trajectory",
 ]
 
 TEST_BASE_SEED = 1_000_000
 LMO_MODELS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo" / "models"
-
-
-@dataclass(frozen=True)
-class TrajectoryConfig:
-    """Camera trajectory of one scene (all lengths in metres)."""
-
-    mean_baseline_m: float = 0.17
-    """Mean distance between adjacent camera centres (the paper: 0.17 m)."""
-    min_baseline_m: float = 0.004
-    """Smallest distance between adjacent camera centres (the paper: 0.004 m)."""
-    distance_m: tuple[float, float] = (0.45, 0.75)
-    """Range of the camera's distance from the target centre."""
-    elevation_deg: tuple[float, float] = (25.0, 65.0)
-    """Range of the camera's elevation above the table plane through the target centre."""
-    look_jitter_m: float = 0.01
-    """Half-width of the uniform offset of the look-at point from the target centre, per axis."""
-    min_visib_fract: float = 0.0
-    """Views where less of the target is visible are re-drawn (up to ``max_tries``)."""
-    max_tries: int = 50
-    """Proposals per step before giving up on ``min_visib_fract`` or the shell constraints."""
-
-    def __post_init__(self) -> None:
-        if not 0 < self.min_baseline_m <= self.mean_baseline_m:
-            raise ValueError(
-                "min_baseline_m, mean_baseline_m: expected 0 < min <= mean, got "
-                f"{self.min_baseline_m}, {self.mean_baseline_m}"
-            )
-        lo, hi = self.distance_m
-        if not 0 < lo <= hi:
-            raise ValueError(f"distance_m: expected 0 < low <= high, got {self.distance_m}")
-        lo, hi = self.elevation_deg
-        if not -90 <= lo <= hi <= 89:
-            raise ValueError(
-                f"elevation_deg: expected -90 <= low <= high < 90, got {self.elevation_deg}"
-            )
-        if not 0 <= self.min_visib_fract < 1:
-            raise ValueError(
-                f"min_visib_fract: expected a value in [0, 1), got {self.min_visib_fract}"
-            )
-        if self.max_tries < 1:
-            raise ValueError(f"max_tries: expected >= 1, got {self.max_tries}")
-
-    @property
-    def max_baseline_m(self) -> float:
-        """Largest step, ``2 * mean - min``."""
-        return 2.0 * self.mean_baseline_m - self.min_baseline_m
 
 
 class DatasetStats(NamedTuple):
@@ -167,81 +121,6 @@ def occluded_scene_config(config: SceneConfig) -> SceneConfig:
     )
 
 
-def _on_shell(p: np.ndarray, center: np.ndarray, cfg: TrajectoryConfig) -> bool:
-    d = p - center
-    r = float(np.linalg.norm(d))
-    if not cfg.distance_m[0] <= r <= cfg.distance_m[1]:
-        return False
-    elev = math.degrees(math.asin(d[2] / r))
-    return cfg.elevation_deg[0] <= elev <= cfg.elevation_deg[1]
-
-
-def sample_trajectory(
-    rng: np.random.Generator, center: np.ndarray, num_views: int, cfg: TrajectoryConfig
-) -> list[np.ndarray]:
-    """Camera poses of a random walk on the shell around ``center`` (no rendering).
-
-    The first camera is uniform on the shell (distance, elevation, azimuth ranges); each
-    next one moves by a step length uniform in ``[min_baseline_m, max_baseline_m]`` in a
-    random direction that keeps it on the shell (re-drawn up to ``max_tries`` times, then
-    the step is halved). Every camera looks at ``center`` plus a uniform offset of at
-    most ``look_jitter_m`` per axis, image up along world +z.
-
-    Args:
-        rng: the random generator.
-        center: (3,) target centre, world frame, metres.
-        num_views: number of cameras M >= 1.
-        cfg: trajectory settings.
-
-    Returns:
-        M (4, 4) ``T_world_cam`` poses (OpenCV camera frame).
-    """
-    positions = [_start_position(rng, center, cfg)]
-    for _ in range(num_views - 1):
-        positions.append(_step(rng, positions[-1], center, cfg, _step_length(rng, cfg)))
-    return [_look(rng, p, center, cfg) for p in positions]
-
-
-def _start_position(
-    rng: np.random.Generator, center: np.ndarray, cfg: TrajectoryConfig
-) -> np.ndarray:
-    d = rng.uniform(*cfg.distance_m)
-    e = math.radians(rng.uniform(*cfg.elevation_deg))
-    a = rng.uniform(-math.pi, math.pi)
-    return center + d * np.array(
-        [math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)]
-    )
-
-
-def _step_length(rng: np.random.Generator, cfg: TrajectoryConfig) -> float:
-    return float(rng.uniform(cfg.min_baseline_m, cfg.max_baseline_m))
-
-
-def _step(
-    rng: np.random.Generator,
-    p: np.ndarray,
-    center: np.ndarray,
-    cfg: TrajectoryConfig,
-    length: float,
-) -> np.ndarray:
-    while True:
-        for _ in range(cfg.max_tries):
-            u = rng.normal(size=3)
-            q = p + length * u / np.linalg.norm(u)
-            if _on_shell(q, center, cfg):
-                return q
-        length *= 0.5  # the shell is too thin for this step here; rare with the defaults
-
-
-def _look(
-    rng: np.random.Generator, p: np.ndarray, center: np.ndarray, cfg: TrajectoryConfig
-) -> np.ndarray:
-    offset = (
-        rng.uniform(-cfg.look_jitter_m, cfg.look_jitter_m, size=3) if cfg.look_jitter_m else 0.0
-    )
-    return look_at(p, center + offset)
-
-
 def _render_scene(
     scene: TabletopScene,
     split_dir: Path,
@@ -249,7 +128,7 @@ def _render_scene(
     seed: int,
     num_views: int,
     obj_id: int,
-    cfg: TrajectoryConfig,
+    cfg: ViewpointConfig,
     writer: ThreadPoolExecutor,
     bar: tqdm,
 ) -> None:
@@ -258,19 +137,20 @@ def _render_scene(
     scene.reset(seed)
     rng = np.random.default_rng([seed, 1])  # the trajectory's own stream
     center = scene.target_center_world
+    size = (scene.config.width, scene.config.height)
     pending: dict[int, Future] = {}
-    p_prev = None
+    T_prev = None
     for im_id in range(num_views):
         for _ in range(cfg.max_tries):  # re-draw views that show too little of the target
-            if p_prev is None:
-                p = _start_position(rng, center, cfg)
+            if T_prev is None:
+                T = sample_camera(rng, center, scene.K, size, cfg)
             else:
-                p = _step(rng, p_prev, center, cfg, _step_length(rng, cfg))
-            view = scene.render(_look(rng, p, center, cfg))
+                T = next_camera(rng, T_prev, center, scene.K, size, cfg)
+            view = scene.render(T)
             if (view.visib_fract or 0.0) >= cfg.min_visib_fract:
                 break
         pending[im_id] = writer.submit(bop.write_view, split_dir, scene_id, im_id, view, obj_id)
-        p_prev = p
+        T_prev = T
         bar.update(1)
     records = {im_id: f.result() for im_id, f in pending.items()}  # re-raises write errors
     bop.finish_scene(split_dir, scene_id, records)
@@ -333,7 +213,7 @@ def render_dataset(
     views_per_scene: int = 8,
     seed: int | None = None,
     scene_config: SceneConfig | None = None,
-    trajectory: TrajectoryConfig = TrajectoryConfig(),
+    viewpoints: ViewpointConfig = ViewpointConfig(),  # noqa: B008 (frozen, immutable)
     split: str = "train",
     occluded: bool = False,
     progress: bool = True,
@@ -349,7 +229,8 @@ def render_dataset(
         seed: base seed (scene ``i`` uses ``seed + i``); default :func:`default_base_seed`.
         scene_config: scene settings (image size, distractors, shadows, ...); default
             ``SceneConfig()``.
-        trajectory: camera trajectory settings (baselines, shell, look-at jitter).
+        viewpoints: where the cameras are and where they look (``envs.viewpoints``: shell,
+            aim anywhere in the image, roll, paper-style steps and env-style moves).
         split: split folder name (``train``, ``test``, ``test_occluded``, ...).
         occluded: put 4-6 distractors against the target (:func:`occluded_scene_config`),
             draw cameras lower (elevation 10-40 degrees) and re-draw views with visible
@@ -370,10 +251,10 @@ def render_dataset(
         scene_config = SceneConfig()
     if occluded:
         scene_config = occluded_scene_config(scene_config)
-        trajectory = dataclasses.replace(
-            trajectory,
+        viewpoints = dataclasses.replace(
+            viewpoints,
             elevation_deg=(10.0, 40.0),
-            min_visib_fract=max(trajectory.min_visib_fract, 0.1),
+            min_visib_fract=max(viewpoints.min_visib_fract, 0.1),
         )
     ensure_writable_dir(split_dir, "out_dir")  # a clear error before anything is rendered
     obj, obj_id = load_target(object_name)
@@ -388,7 +269,7 @@ def render_dataset(
             "views_per_scene": views_per_scene,
             "occluded": bool(occluded),
             "scene_config": dataclasses.asdict(scene_config),
-            "trajectory": dataclasses.asdict(trajectory),
+            "viewpoints": dataclasses.asdict(viewpoints),
         },
     )
     todo = [i for i in range(num_scenes) if not bop.is_scene_complete(split_dir, i)]
@@ -406,7 +287,7 @@ def render_dataset(
                 t0 = time.perf_counter()
             _render_scene(
                 scene, split_dir, scene_id, base_seed + scene_id, views_per_scene, obj_id,
-                trajectory, writer, bar,
+                viewpoints, writer, bar,
             )  # fmt: skip
     elapsed = time.perf_counter() - t0
     if scene is not None:

@@ -69,6 +69,9 @@ class SceneConfig:
     """Multi-sample anti-aliasing (4 samples) of the rgb image; off is faster."""
     builtin_distractors: bool = True
     """Whether the built-in objects other than the target join the distractor pool."""
+    target_lookalikes: int = 0
+    """Copies of the target mesh added to the distractor pool (``look_<k>``); like every
+    distractor they get random colours at each reset."""
     table_half_size: tuple[float, float] = (0.6, 0.45)
     """Half extents (x, y) of the table top, metres; the top is the plane z = 0."""
     table_tint: tuple[float, float] = (0.35, 1.0)
@@ -114,6 +117,9 @@ class SceneConfig:
                 "min_distractors, max_distractors: expected 0 <= min <= max, got "
                 f"{self.min_distractors}, {self.max_distractors}"
             )
+        n = self.target_lookalikes
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"target_lookalikes: expected an int >= 0, got {n!r}")
         if not (0 <= self.settle_time_s <= self.max_settle_time_s and self.timestep_s > 0):
             raise ValueError(
                 "settle_time_s, max_settle_time_s, timestep_s: expected 0 <= settle <= max_settle "
@@ -177,7 +183,7 @@ class TabletopScene:
         self._target = body_info(m, "target")
         self._pool = [body_info(m, name) for name in pool]
         self.pool_names = [b.name for b in self._pool]
-        """Names of the distractor bodies (``d_<builtin>`` or ``prim_<shape>``)."""
+        """Names of the distractor bodies (``d_<builtin>``, ``prim_<shape>``, ``look_<k>``)."""
         self.active_distractors: list[str] = []
         """Names of the distractors placed by the last ``reset``."""
         self.settle_steps = 0

@@ -192,7 +192,7 @@ def build_spec(
 
     Returns:
         ``(spec, table_materials, pool)``: the spec, the table material names (randomised at
-        reset) and the distractor body names (``d_<builtin>``, then ``prim_<shape>``).
+        reset) and the distractor body names (``d_<builtin>``, ``prim_<shape>``, then ``look_<k>``).
     """
     from envs.objects import builtin_object, builtin_object_names
 
@@ -217,6 +217,9 @@ def build_spec(
     for name, geom_type, size in PRIMITIVES:
         _add_primitive_body(spec, name, geom_type, size)
         pool.append(name)
+    for k in range(config.target_lookalikes):  # copies of the target, recoloured at reset
+        _add_object_body(spec, f"look_{k}", target, GROUP_DISTRACTOR)
+        pool.append(f"look_{k}")
     return spec, table_materials, pool
 
 
@@ -225,7 +228,8 @@ def body_info(m: mujoco.MjModel, name: str) -> SceneBody:
 
     Args:
         m: the compiled model.
-        name: the body's name (``"target"``, ``"d_<builtin>"``, ``"prim_<shape>"``).
+        name: the body's name (``"target"``, ``"d_<builtin>"``, ``"prim_<shape>"``,
+            ``"look_<k>"``).
 
     Returns:
         The body's ids, its visual and collision geoms, its collision vertices (P, 3) in the

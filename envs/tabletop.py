@@ -7,7 +7,8 @@ reward and its terms), every reward term in ``info``, and episode limits from
 (``TabletopSequentialEnv``, ``TabletopDiscreteEnv``) live in ``envs.variants``.
 
 An episode: ``reset`` re-randomises the (compiled once) tabletop scene, samples a reference
-camera on a cap around the target (looking at it with jitter), renders the reference view and
+camera on a cap around the target (``envs.viewpoints.sample_camera``, the datasets' sampler:
+by default looking at the target with jitter), renders the reference view and
 encodes it with the estimator (``PoseEstimator.encode_reference``), whose initial centre is
 estimated *without ground-truth pose* (the network's predicted mask centroid, or for the
 analytic surrogate the rendered visible mask's centroid, unprojected at the prior depth).
@@ -49,6 +50,12 @@ elevation_deg        (25, 65)                       reference camera elevation (
 azimuth_deg          (-180, 180)                    reference camera azimuth (degrees)
 jitter_m             0.02                           look-at jitter of the reference camera,
                                                     uniform per axis (m)
+aim_fraction         0.0                            the reference camera puts the (jittered)
+                                                    target centre at a uniform pixel of this
+                                                    central fraction of the image width and
+                                                    height; 0: looks at it (-)
+roll_deg             0.0                            reference camera roll about the ray to the
+                                                    target, uniform in +-roll_deg (degrees)
 min_visib_ref        0.1                            reference cameras are resampled (up to 10
                                                     tries) until this visible fraction (-)
 min_camera_height    0.05                           the query camera centre stays above the
@@ -117,10 +124,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.camera import look_at, sample_view_on_cap
+from envs.camera import look_at
 from envs.objects import resolve_object
 from envs.rendering import crop_square, draw_model_points, put_label, tile_horizontal
 from envs.scene import SceneConfig, TabletopScene
+from envs.viewpoints import ViewpointConfig, place_camera, sample_camera
 from estimator import metrics
 from estimator.geometry import invert_transform, project, relative_pose, transform_points
 from estimator.loading import load_estimator
@@ -178,6 +186,8 @@ class TabletopEnv(gym.Env):
         elevation_deg: tuple[float, float] = (25.0, 65.0),
         azimuth_deg: tuple[float, float] = (-180.0, 180.0),
         jitter_m: float = 0.02,
+        aim_fraction: float = 0.0,
+        roll_deg: float = 0.0,
         min_visib_ref: float = 0.1,
         min_camera_height: float = 0.05,
         min_camera_distance: float = 0.15,
@@ -215,6 +225,8 @@ class TabletopEnv(gym.Env):
         ):
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a non-negative finite number, got {value!r}")
+        if not 0.0 <= aim_fraction <= 1.0:
+            raise ValueError(f"aim_fraction: expected a fraction in [0, 1], got {aim_fraction!r}")
         if not 0.0 <= min_visib_ref <= 1.0:
             raise ValueError(f"min_visib_ref: expected a fraction in [0, 1], got {min_visib_ref!r}")
         if (
@@ -232,15 +244,20 @@ class TabletopEnv(gym.Env):
         self.success_threshold = float(success_threshold)
         self.success_bonus = float(success_bonus)
         self.dense_cap = float(dense_cap)
-        self.cap_kwargs = dict(
-            distance=tuple(distance),
-            elevation_deg=tuple(elevation_deg),
-            azimuth_deg=tuple(azimuth_deg),
-            jitter_m=float(jitter_m),
-        )
         self.min_visib_ref = float(min_visib_ref)
         self.min_camera_height = float(min_camera_height)
         self.min_camera_distance = float(min_camera_distance)
+        self.viewpoints = ViewpointConfig(  # the reference camera's sampler settings
+            distance_m=tuple(distance),
+            elevation_deg=tuple(elevation_deg),
+            azimuth_deg=tuple(azimuth_deg),
+            look_jitter_m=float(jitter_m),
+            image_fraction=float(aim_fraction),
+            roll_deg=float(roll_deg),
+            max_move_m=self.max_baseline,
+            min_camera_height=self.min_camera_height,
+            min_camera_distance=self.min_camera_distance,
+        )
         self.scene_reuse = int(scene_reuse)
 
         # Estimator first: its input size sets the default render size.
@@ -258,6 +275,7 @@ class TabletopEnv(gym.Env):
             scene_config = SceneConfig(width=W, height=H)
         self.scene = TabletopScene(self.object_model, scene_config)
         self.K = self.scene.K
+        self._image_size = (scene_config.width, scene_config.height)
 
         n_kp = int(self.object_model.keypoints.shape[0])
         img = spaces.Box(0, 255, (self.obs_size, self.obs_size, 3), np.uint8)
@@ -329,7 +347,9 @@ class TabletopEnv(gym.Env):
             self._episodes_on_scene = 0
         self._episodes_on_scene += 1
         for _ in range(10):
-            T_world_ref = sample_view_on_cap(rng, self.scene.target_center_world, **self.cap_kwargs)
+            T_world_ref = sample_camera(
+                rng, self.scene.target_center_world, self.K, self._image_size, self.viewpoints
+            )
             ref = self.scene.render(T_world_ref, with_depth=False, with_masks=True)
             if ref.visib_fract >= self.min_visib_ref:
                 break
@@ -448,14 +468,10 @@ class TabletopEnv(gym.Env):
     def _camera_position(self, displacement_ref: np.ndarray) -> np.ndarray:
         """World camera centre for a displacement, kept above the table and off the target."""
         eye = transform_points(self._T_world_ref, displacement_ref[None])[0]
-        eye[2] = max(eye[2], self.min_camera_height)
-        offset = eye - self._center_world
-        dist = float(np.linalg.norm(offset))
-        if dist < self.min_camera_distance:
-            direction = offset / dist if dist > 1e-9 else -self._T_world_ref[:3, 2]
-            eye = self._center_world + self.min_camera_distance * direction
-            eye[2] = max(eye[2], self.min_camera_height)
-        return eye
+        return place_camera(
+            eye, self._center_world, self._T_world_ref, self.min_camera_height,
+            self.min_camera_distance,
+        )  # fmt: skip
 
     def _move(self, displacement_ref: np.ndarray) -> MoveResult:
         eye = self._camera_position(displacement_ref)

@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import argparse
 
-from envs.dataset import TrajectoryConfig, render_dataset
+from envs.dataset import render_dataset
 from envs.scene import SceneConfig
+from envs.viewpoints import ViewpointConfig
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -31,10 +32,30 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--fovy", type=float, default=45.0, help="vertical field of view, degrees")
     p.add_argument("--shadows", action="store_true", help="shadows on (slower)")
     p.add_argument("--occluded", action="store_true", help="distractors against the target")
-    p.add_argument("--mean-baseline", type=float, default=0.17, help="metres (paper: 0.17)")
-    p.add_argument("--min-baseline", type=float, default=0.004, help="metres (paper: 0.004)")
-    p.add_argument("--distance", type=float, nargs=2, default=(0.45, 0.75), help="metres")
-    p.add_argument("--elevation", type=float, nargs=2, default=(25.0, 65.0), help="degrees")
+    p.add_argument("--lookalikes", type=int, default=0, help="target copies among distractors")
+    d = ViewpointConfig()
+    p.add_argument("--distance", type=float, nargs=2, default=d.distance_m, help="metres")
+    p.add_argument("--elevation", type=float, nargs=2, default=d.elevation_deg, help="degrees")
+    p.add_argument(
+        "--image-fraction", type=float, default=d.image_fraction,
+        help="target centre anywhere in this central fraction of the image (0: looked at)",
+    )  # fmt: skip
+    p.add_argument("--roll", type=float, default=d.roll_deg, help="roll in +-this, degrees")
+    p.add_argument("--mean-baseline", type=float, default=d.mean_baseline_m, help="metres")
+    p.add_argument("--min-baseline", type=float, default=d.min_baseline_m, help="metres")
+    p.add_argument(
+        "--env-move-prob", type=float, default=d.env_move_prob,
+        help="share of trajectory steps that are env-style moves",
+    )  # fmt: skip
+    p.add_argument("--max-move", type=float, default=d.max_move_m, help="env move, metres")
+    p.add_argument(
+        "--fixation-offset", type=float, default=d.fixation_offset_m,
+        help="env moves fixate target + N(0, this) along the ray, metres",
+    )  # fmt: skip
+    p.add_argument(
+        "--min-visib", type=float, default=d.min_visib_fract,
+        help="re-draw views showing less of the target than this (--occluded: at least 0.1)",
+    )  # fmt: skip
     p.add_argument("--no-progress-bar", action="store_true")
     args = p.parse_args(argv)
 
@@ -45,13 +66,23 @@ def main(argv: list[str] | None = None) -> None:
         views_per_scene=args.views,
         seed=args.seed,
         scene_config=SceneConfig(
-            width=args.width, height=args.height, fovy_deg=args.fovy, shadows=args.shadows
+            width=args.width,
+            height=args.height,
+            fovy_deg=args.fovy,
+            shadows=args.shadows,
+            target_lookalikes=args.lookalikes,
         ),
-        trajectory=TrajectoryConfig(
-            mean_baseline_m=args.mean_baseline,
-            min_baseline_m=args.min_baseline,
+        viewpoints=ViewpointConfig(
             distance_m=tuple(args.distance),
             elevation_deg=tuple(args.elevation),
+            image_fraction=args.image_fraction,
+            roll_deg=args.roll,
+            mean_baseline_m=args.mean_baseline,
+            min_baseline_m=args.min_baseline,
+            env_move_prob=args.env_move_prob,
+            max_move_m=args.max_move,
+            fixation_offset_m=args.fixation_offset,
+            min_visib_fract=args.min_visib,
         ),
         split=args.split,
         occluded=args.occluded,

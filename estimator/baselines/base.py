@@ -25,8 +25,8 @@ from estimator.imaging import as_array, check_K, check_point, check_rgb
 from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
-    from estimator.features import ViewFeatures
     from estimator.model import TwoViewEstimator
+    from estimator.model.records import RoiView
 
 __all__ = ["FeatureBaseline"]
 
@@ -128,25 +128,28 @@ class FeatureBaseline:
         c = ref.center_ref if center is None else center
         return Estimate.not_found(self.keypoints_obj, np.asarray(c, np.float64))
 
-    def _vote(
-        self, features: ViewFeatures, K: np.ndarray, image_shape: tuple[int, ...]
-    ) -> tuple[VoteResult, np.ndarray]:
-        """Voted 2D keypoints of one encoded image and the intrinsics of the field they are in.
+    def _vote(self, view: RoiView | None, K: np.ndarray) -> VoteResult | None:
+        """Voted 2D keypoints of one encoded crop, in the pixels of the full image.
 
         Args:
-            features: the image's ``ViewFeatures`` (batch 1, config size).
-            K: (3, 3) intrinsics of the image as given (``image_shape``).
-            image_shape: (h, w, ...) of the image as given.
+            view: the crop's ``RoiView`` (features at the config size, the crop's ``K``), or
+                None (nothing localised).
+            K: (3, 3) intrinsics of the full image the crop was cut from.
 
         Returns:
-            (VoteResult in pixels of the vector field, (3, 3) intrinsics of the field).
+            VoteResult whose keypoints are (N, 2) pixels of the full image (the crop's
+            affine map undone), or None for no view.
         """
-        h, w = image_shape[:2]
+        if view is None:
+            return None
+        feats = view.features
         W, H = self.image_size
-        K_img = K if (w, h) == (W, H) else scale_intrinsics(K, W / w, H / h)
-        fh, fw = features.vertex_field.shape[-2:]
-        K_field = K_img if (fw, fh) == (W, H) else scale_intrinsics(K_img, fw / W, fh / H)
+        fh, fw = feats.vertex_field.shape[-2:]
+        K_field = view.K if (fw, fh) == (W, H) else scale_intrinsics(view.K, fw / W, fh / H)
         vote = vote_keypoints_2d(
-            features.seg_logits[0], features.vertex_field[0], self.num_hypotheses, seed=self.seed
+            feats.seg_logits[0], feats.vertex_field[0], self.num_hypotheses, seed=self.seed
         )
-        return vote, K_field
+        A = np.asarray(K, np.float64) @ np.linalg.inv(K_field)  # field pixels -> image pixels
+        kp = np.asarray(vote.keypoints, np.float64)
+        kp_full = kp @ A[:2, :2].T + A[:2, 2]
+        return vote._replace(keypoints=kp_full)

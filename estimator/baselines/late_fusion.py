@@ -80,14 +80,16 @@ class LateFusionBaseline(FeatureBaseline):
                 f"got {query_rgb.shape}"
             )
         check_same_camera(query.K, K)
-        v_ref, K_field = self._vote(ref.features, K, ref_rgb.shape)
-        v_query, _ = self._vote(self.estimator.encode_view(query_rgb), K, query_rgb.shape)
-        if not (v_ref.found and v_query.found):
+        v_ref = self._vote(ref.features, K)
+        if v_ref is None or not v_ref.found:
+            return self._not_found(ref, center)
+        v_query = self._vote(self.estimator.encode_query(ref, query, T_query_ref), K)
+        if v_query is None or not v_query.found:
             return self._not_found(ref, center)
         res = late_fusion(
             v_ref.keypoints,
             v_query.keypoints,
-            K_field,
+            K,
             T_query_ref,
             self.keypoints_obj,
             self.solver,

@@ -50,10 +50,10 @@ class MonocularBaseline(FeatureBaseline):
             ``Estimate.not_found`` when the mask is empty or PnP fails.
         """
         rgb, K, _ = self._check(ref, T_query_ref, center)
-        vote, K_field = self._vote(ref.features, K, rgb.shape)
-        if not vote.found:
+        vote = self._vote(ref.features, K)
+        if vote is None or not vote.found:
             return self._not_found(ref, center)
-        pnp = monocular_pnp(vote.keypoints, self.keypoints_obj, K_field)
+        pnp = monocular_pnp(vote.keypoints, self.keypoints_obj, K)
         if not pnp.found:
             return self._not_found(ref, center)
         kp = transform_points(pnp.T_cam_obj, self.keypoints_obj)

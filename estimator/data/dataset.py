@@ -1,8 +1,13 @@
 """Two-view training pairs over BOP scene folders, as tensors for a ``DataLoader``.
 
 The pairs are those of :func:`estimator.data.pairs.split_pairs` (adjacent views of each
-scene); images are loaded per item, resized with their ``K`` (``estimator.imaging``) and,
-for training, augmented photometrically (:mod:`estimator.data.augment`). No MuJoCo here.
+scene); images are loaded per item and, for training, augmented photometrically
+(:mod:`estimator.data.augment`). With a ``roi`` (``estimator.roi.RoiSpec``) a pair is cut as
+the estimator cuts it at test time: the initial centre from the true visible mask of the
+reference (at the config size), moved by ``roi_jitter`` like a test-time error, both views
+cropped around it at full resolution with their intrinsics, plus the whole reference image
+for the localisation. Without one, both images are resized (``estimator.imaging``). No
+MuJoCo here.
 """
 
 from __future__ import annotations
@@ -17,10 +22,11 @@ import torch
 from torch.utils.data import Dataset
 
 from estimator import bop
+from estimator import roi as roi_lib
 from estimator.data.augment import AugmentConfig, augment_image
 from estimator.data.pairs import BAD_INPUT, MetaPair, scene_pairs
 from estimator.geometry import invert_transform
-from estimator.imaging import resize_mask, resize_with_K
+from estimator.imaging import crop_with_K, resize_mask, resize_with_K
 from estimator.types import View
 
 __all__ = ["PairDataset", "PairSample"]
@@ -42,6 +48,11 @@ class PairSample(NamedTuple):
         scene_id: () int64 BOP scene id.
         im_id: () int64 image id of the reference view.
         im_id_query: () int64 image id of the query view.
+        K_query: (3, 3) float32 intrinsics of the query image (its crop's with a RoI).
+        center_ref: (3,) float32 initial centre the crops were cut around, reference camera,
+            metres (NaN without a RoI).
+        loc_rgb: (3, H, W) float32 whole reference image resized (= ref_rgb without a RoI).
+        mask_loc: (H, W) bool visible mask of ``loc_rgb``.
     """
 
     ref_rgb: torch.Tensor
@@ -56,6 +67,10 @@ class PairSample(NamedTuple):
     scene_id: torch.Tensor
     im_id: torch.Tensor
     im_id_query: torch.Tensor
+    K_query: torch.Tensor
+    center_ref: torch.Tensor
+    loc_rgb: torch.Tensor
+    mask_loc: torch.Tensor
 
 
 class PairDataset(Dataset):
@@ -77,6 +92,9 @@ class PairDataset(Dataset):
             and skip the scene (metadata) or the pair (pixels; the next pair is returned)
             instead of raising an error naming the file.
         augment_config: augmentation ranges.
+        roi: cut both views around the object as the estimator does (``RoiSpec``), or None
+            (resize the whole images).
+        roi_jitter: the initial centre's training noise with ``roi`` (None: none).
     """
 
     def __init__(
@@ -88,6 +106,8 @@ class PairDataset(Dataset):
         max_gap: int = 1,
         skip_bad: bool = False,
         augment_config: AugmentConfig = AugmentConfig(),  # noqa: B008 - frozen, immutable
+        roi: roi_lib.RoiSpec | None = None,
+        roi_jitter: roi_lib.RoiJitter | None = None,
     ) -> None:
         if isinstance(roots, (str, Path)):
             roots = [roots]
@@ -99,6 +119,8 @@ class PairDataset(Dataset):
         self.image_size = (int(image_size[0]), int(image_size[1]))
         self.augment = bool(augment)
         self.augment_config = augment_config
+        self.roi = roi
+        self.roi_jitter = roi_jitter
         self.skip_bad = bool(skip_bad)
         self.num_skipped = 0
         self.pairs: list[MetaPair] = []
@@ -129,46 +151,104 @@ class PairDataset(Dataset):
             raise ValueError("dataset is empty")
         return float(np.mean([p.ref.T_cam_obj[2, 3] for p in self.pairs]))
 
+    def size_depth_factor(self, diameter: float, max_views: int = 400) -> float:
+        """Median of ``z * extent / (f * diameter)`` over reference views (``estimator.roi``).
+
+        ``extent`` is the largest box side of the true visible mask at :attr:`image_size`,
+        ``f`` the focal length there and ``z`` the object's depth: what
+        ``EstimatorConfig.size_depth_factor`` is set to.
+
+        Args:
+            diameter: the object's diameter, metres.
+            max_views: evenly spaced reference views used at most.
+
+        Returns:
+            The factor.
+        """
+        step = max(1, len(self.pairs) // max_views)
+        ratios = []
+        for p in self.pairs[::step]:
+            view = bop.load_view(p.ref, load_depth=False)
+            if view.mask_visib is None:
+                continue
+            _, mask, K = self._resize(view)
+            region = roi_lib.mask_region(mask)
+            if region is None:
+                continue
+            f = float(np.sqrt(K[0, 0] * K[1, 1]))
+            ratios.append(p.ref.T_cam_obj[2, 3] * region.extent / (f * diameter))
+        if not ratios:
+            raise ValueError("dataset: no reference view with a visible mask")
+        return float(np.median(ratios))
+
     def _resize(self, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         h, w = view.rgb.shape[:2]
         mask = view.mask_visib if view.mask_visib is not None else np.zeros((h, w), bool)
         rgb, K = resize_with_K(view.rgb, view.K, self.image_size)
         return rgb, resize_mask(mask, self.image_size), K
 
+    def _crop(self, view: View, box: tuple | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        h, w = view.rgb.shape[:2]
+        if box is None:  # the centre is behind the camera: the whole image, at the crop aspect
+            box = roi_lib.whole_image_box(w, h, self.roi.aspect)
+        mask = view.mask_visib if view.mask_visib is not None else np.zeros((h, w), bool)
+        rgb, K = crop_with_K(view.rgb, view.K, box, self.image_size)
+        return rgb, roi_lib.crop_mask(mask, view.K, box, self.image_size), K
+
+    def _roi_center(self, p: MetaPair, mask_loc: np.ndarray, K_loc: np.ndarray) -> np.ndarray:
+        """The initial centre as the estimator draws it, from the true mask (+ jitter)."""
+        region = roi_lib.mask_region(mask_loc)
+        if region is None:  # not visible: the true position (nothing to localise on)
+            return np.asarray(p.ref.T_cam_obj[:3, 3], np.float64)
+        center = roi_lib.center_from_region(region, K_loc, self.roi)
+        if self.roi_jitter is not None:
+            u = torch.rand(3, dtype=torch.float64).numpy()  # torch's generator: seeded workers
+            center = roi_lib.jitter_center(center, K_loc, region.extent, self.roi_jitter, u)
+        return center
+
+    def _to_tensor(self, rgb: np.ndarray) -> torch.Tensor:
+        x = rgb.astype(np.float32) * np.float32(1.0 / 255.0)  # (H, W, 3)
+        if self.augment:
+            x = augment_image(x, self.augment_config)
+        return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))  # (3, H, W)
+
     def _load(self, index: int) -> PairSample:
         p = self.pairs[index]
         ref = bop.load_view(p.ref, load_depth=False)
         query = bop.load_view(p.query, load_depth=False)
-        rgb_r, mask_r, K = self._resize(ref)
-        rgb_q, mask_q, K_q = self._resize(query)
-        if not np.allclose(K, K_q, atol=1e-6):
-            warnings.warn(
-                f"scene {p.ref.scene_dir}: images {p.ref.im_id} and {p.query.im_id} have "
-                "different intrinsics; the reference K is returned",
-                stacklevel=2,
-            )
-        imgs = []
-        for rgb in (rgb_r, rgb_q):
-            x = rgb.astype(np.float32) * np.float32(1.0 / 255.0)  # (H, W, 3)
-            if self.augment:
-                x = augment_image(x, self.augment_config)
-            imgs.append(torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1))))  # (3, H, W)
+        rgb_l, mask_l, K_l = self._resize(ref)
+        if self.roi is None:
+            rgb_r, mask_r, K = rgb_l, mask_l, K_l
+            rgb_q, mask_q, K_q = self._resize(query)
+            center = np.full(3, np.nan)
+        else:
+            center = self._roi_center(p, mask_l, K_l)
+            rgb_r, mask_r, K = self._crop(ref, roi_lib.reference_box(center, ref.K, self.roi))
+            q_box = roi_lib.query_box(center, p.T_query_ref, query.K, self.roi)
+            rgb_q, mask_q, K_q = self._crop(query, q_box)
+        img_r, img_q = self._to_tensor(rgb_r), self._to_tensor(rgb_q)
+        img_l = img_r if self.roi is None else self._to_tensor(rgb_l)
         vf = p.ref.visib_fract
+        f32 = torch.float32
         return PairSample(
-            ref_rgb=imgs[0],
-            query_rgb=imgs[1],
-            K=torch.as_tensor(K, dtype=torch.float32),
-            T_query_ref=torch.as_tensor(p.T_query_ref, dtype=torch.float32),
-            T_ref_obj=torch.as_tensor(p.ref.T_cam_obj, dtype=torch.float32),
+            ref_rgb=img_r,
+            query_rgb=img_q,
+            K=torch.as_tensor(K, dtype=f32),
+            T_query_ref=torch.as_tensor(p.T_query_ref, dtype=f32),
+            T_ref_obj=torch.as_tensor(p.ref.T_cam_obj, dtype=f32),
             mask_ref=torch.from_numpy(np.ascontiguousarray(mask_r)),
             mask_query=torch.from_numpy(np.ascontiguousarray(mask_q)),
-            visib_fract_ref=torch.tensor(float("nan") if vf is None else vf, dtype=torch.float32),
+            visib_fract_ref=torch.tensor(float("nan") if vf is None else vf, dtype=f32),
             baseline_m=torch.tensor(
-                float(np.linalg.norm(invert_transform(p.T_query_ref)[:3, 3])), dtype=torch.float32
+                float(np.linalg.norm(invert_transform(p.T_query_ref)[:3, 3])), dtype=f32
             ),
             scene_id=torch.tensor(p.ref.scene_id, dtype=torch.int64),
             im_id=torch.tensor(p.ref.im_id, dtype=torch.int64),
             im_id_query=torch.tensor(p.query.im_id, dtype=torch.int64),
+            K_query=torch.as_tensor(K_q, dtype=f32),
+            center_ref=torch.as_tensor(center, dtype=f32),
+            loc_rgb=img_l,
+            mask_loc=torch.from_numpy(np.ascontiguousarray(mask_l)),
         )
 
     def __getitem__(self, index: int) -> PairSample:

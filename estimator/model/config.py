@@ -11,6 +11,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
+from estimator.roi import RoiSpec
 from estimator.solver import GAMMA1, GAMMA2
 
 __all__ = ["EstimatorConfig"]
@@ -87,7 +88,17 @@ class EstimatorConfig:
     vertex_weight: float = 1.0
     """Weight of PVNet's vector-field smooth-L1 inside the mask (both views)."""
     min_mask_pixels: int = 8
-    """``predict`` reports ``found=False`` when fewer reference pixels have p > 0.5."""
+    """``found=False`` when the localised reference mask has fewer pixels with p > 0.5."""
+
+    roi_scale: float = 1.5
+    """Crop height = ``roi_scale * diameter`` at the initial centre (``estimator.roi``)."""
+    size_depth_factor: float = 0.8
+    """Initial depth ``z = size_depth_factor * f * diameter / mask extent`` (calibrated on
+    the training data: the median of ``z * extent / (f * diameter)``)."""
+    depth_limits: tuple[float, float] = (0.2, 2.0)
+    """(min, max) depth of the initial centre, metres."""
+    depth_rel_err: float = 0.15
+    """The query crop covers the reference ray over ``z * (1 +- depth_rel_err)``."""
 
     PRESETS: ClassVar[tuple[str, ...]] = ("paper", "fast", "tiny")
 
@@ -107,6 +118,13 @@ class EstimatorConfig:
             )
         if self.solver not in ("soft_ransac", "svd"):
             raise ValueError(f"solver: expected 'soft_ransac' or 'svd', got {self.solver!r}")
+        if len(self.depth_limits) != 2 or not 0 < self.depth_limits[0] < self.depth_limits[1]:
+            raise ValueError(f"depth_limits: expected 0 < min < max, got {self.depth_limits}")
+        if not (self.roi_scale > 0 and self.size_depth_factor > 0 and 0 <= self.depth_rel_err < 1):
+            raise ValueError(
+                "roi_scale, size_depth_factor, depth_rel_err: expected > 0, > 0, [0, 1), got "
+                f"{self.roi_scale}, {self.size_depth_factor}, {self.depth_rel_err}"
+            )
         if self.fine_head_layers < 1 or self.coarse_head_layers < 1:
             raise ValueError("coarse_head_layers, fine_head_layers: expected >= 1")
 
@@ -159,6 +177,17 @@ class EstimatorConfig:
         else:
             raise ValueError(f"name: expected one of {cls.PRESETS}, got {name!r}")
         return dataclasses.replace(base, **overrides)
+
+    def roi_spec(self, diameter: float) -> RoiSpec:
+        """The region-of-interest settings for an object of ``diameter`` metres."""
+        return RoiSpec(
+            diameter=float(diameter),
+            roi_scale=self.roi_scale,
+            size_depth_factor=self.size_depth_factor,
+            depth_limits=tuple(self.depth_limits),
+            depth_rel_err=self.depth_rel_err,
+            aspect=self.image_width / self.image_height,
+        )
 
     def fine_grid(self, diameter: float) -> tuple[tuple[int, int, int], float]:
         """Shape and spacing of the fine grid for an object.

@@ -1,10 +1,16 @@
-"""The numpy boundary of :class:`TwoViewEstimator`: input checks, resizing, confidence, ``found``.
+"""The numpy boundary of :class:`TwoViewEstimator`: localise, zoom, estimate, ``found``.
 
-Functions of the model; the class exposes each as a thin method (``predict``,
-``encode_view``, ``encode_reference``, ``estimate``, ``confidence``). Images of any size are
-resized to the config size with ``estimator.imaging.resize_rgb`` and ``K`` rescaled with
-them; a reference without a mask, or a non-finite result, gives ``Estimate.not_found``.
-Every call runs in eval mode without gradients and restores the model's mode.
+Functions of the model; the class exposes each as a thin method (``predict``, ``localise``,
+``encode_view``, ``encode_reference``, ``encode_query``, ``estimate``, ``confidence``).
+
+The pipeline (``estimator.roi``): the whole reference image, resized to the config size,
+is segmented (:func:`localise`); the most probable mask component gives the initial centre
+(its centroid at the depth its apparent size gives); both views are then cut around that
+centre at full resolution and resampled to the config size with their intrinsics
+(:func:`encode_reference`, :func:`encode_query`), and the volume is built from the crops.
+Nothing found on the reference (fewer than ``min_mask_pixels`` pixels), a centre behind the
+query camera or a non-finite result gives ``Estimate.not_found``. Every call runs in eval
+mode without gradients and restores the model's mode.
 Conventions: metres, the reference camera's OpenCV frame, ``T_a_b`` maps frame b to frame a.
 """
 
@@ -15,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from estimator import geometry
+from estimator import geometry, roi
 from estimator.features import ViewFeatures, normalize_rgb
 from estimator.imaging import (
     as_array,
@@ -23,9 +29,10 @@ from estimator.imaging import (
     check_point,
     check_rgb,
     check_same_camera,
-    resize_rgb,
+    crop_with_K,
+    resize_with_K,
 )
-from estimator.model.records import EstimatorOutput
+from estimator.model.records import EstimatorOutput, Localisation, RoiView
 from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
@@ -33,9 +40,11 @@ if TYPE_CHECKING:
 
 __all__ = [
     "confidence",
+    "encode_query",
     "encode_reference",
     "encode_view",
     "estimate",
+    "localise",
     "predict",
 ]
 
@@ -49,47 +58,137 @@ def _not_found(model: TwoViewEstimator, center: np.ndarray) -> Estimate:
     return Estimate.not_found(model.keypoints_obj.double().cpu().numpy(), center)
 
 
+class _EvalMode:
+    """``with _EvalMode(model):`` eval mode and inference mode, the model's mode restored."""
+
+    def __init__(self, model: TwoViewEstimator):
+        self.model = model
+
+    def __enter__(self) -> None:
+        self.was_training = self.model.training
+        self.model.eval()
+        self.inference = torch.inference_mode()
+        self.inference.__enter__()
+
+    def __exit__(self, *exc) -> None:
+        self.inference.__exit__(*exc)
+        self.model.train(self.was_training)
+
+
 def encode_view(model: TwoViewEstimator, rgb: np.ndarray) -> ViewFeatures:
-    """Features of one image, to reuse as ``predict(..., ref_features=...)``.
+    """Features of one image resized (not cropped) to the config size.
 
     Args:
         model: the estimator.
-        rgb: (H, W, 3) uint8 image of any size (resized to the config size).
+        rgb: (H, W, 3) uint8 image of any size.
 
     Returns:
         ViewFeatures with batch size 1 at the config size (eval mode, no gradient).
     """
-    a = resize_rgb(check_rgb("rgb", rgb), model.image_size)
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.inference_mode():
-            return model.features(normalize_rgb(a).to(_device(model)))
-    finally:
-        model.train(was_training)
+    a = check_rgb("rgb", rgb)
+    a, _ = resize_with_K(a, np.eye(3), model.image_size)
+    with _EvalMode(model):
+        return model.features(normalize_rgb(a).to(_device(model)))
 
 
-def encode_reference(model: TwoViewEstimator, ref: View) -> Reference:
-    """Encode the reference view once: features and the initial centre from its mask.
+def localise(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray) -> Localisation:
+    """Find the object on a whole image: its mask, its largest component, the initial centre.
+
+    Args:
+        model: the estimator.
+        rgb: (H, W, 3) uint8 image of any size.
+        K: (3, 3) intrinsics of it.
+
+    Returns:
+        Localisation (mask probabilities at the config size, the component, the centre);
+        ``region`` is None when fewer than ``config.min_mask_pixels`` pixels have p > 0.5.
+    """
+    rgb = check_rgb("rgb", rgb)
+    K = check_K(K, rgb.shape)
+    small, K_small = resize_with_K(rgb, K, model.image_size)
+    with _EvalMode(model):
+        seg = model.features(normalize_rgb(small).to(_device(model))).seg_logits
+    prob = torch.sigmoid(seg[0, 0].float()).cpu().numpy()
+    region = roi.mask_region(prob)
+    if region is not None and region.pixels < model.config.min_mask_pixels:
+        region = None
+    if region is None:
+        pp = K_small[:2, 2][None]
+        center = geometry.unproject(pp, np.array([model.prior_depth]), K_small)[0]
+    else:
+        center = roi.center_from_region(region, K_small, model.roi_spec)
+    return Localisation(prob, region, center)
+
+
+def _encode_crop(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray, box: tuple) -> RoiView:
+    crop, K_crop = crop_with_K(rgb, K, box, model.image_size)
+    with _EvalMode(model):
+        feats = model.features(normalize_rgb(crop).to(_device(model)))
+    return RoiView(feats, K_crop, tuple(float(b) for b in box))
+
+
+def encode_reference(
+    model: TwoViewEstimator, ref: View, center: np.ndarray | None = None
+) -> Reference:
+    """Localise the object on the reference view, then encode the crop around it.
 
     Args:
         model: the estimator.
         ref: the reference view (``rgb`` (H, W, 3) uint8 of any size, ``K`` of it).
+        center: (3,) initial centre to crop around instead of the localised one, metres.
 
     Returns:
-        ``Reference`` whose ``center_ref`` is the predicted mask's centroid at the prior
-        depth (the principal point when the mask is empty) and whose ``features`` are
-        :func:`encode_view`'s.
+        ``Reference`` whose ``center_ref`` is the initial centre and whose ``features`` are
+        the crop's ``RoiView``; ``features`` is None when nothing was found (then every
+        ``estimate`` is ``not_found``).
     """
     rgb = check_rgb("ref.rgb", ref.rgb)
     K = check_K(ref.K, rgb.shape, "ref.K")
-    feats = encode_view(model, rgb)
-    W, H = model.image_size
-    K_net = geometry.scale_intrinsics(K, W / rgb.shape[1], H / rgb.shape[0])
-    K_t = torch.as_tensor(K_net, dtype=torch.float32, device=_device(model))[None]
-    with torch.no_grad():
-        c = model.initial_center(feats.seg_logits, K_t)[0].double().cpu().numpy()
-    return Reference(ref, c, feats)
+    if center is None:
+        loc = localise(model, rgb, K)
+        if loc.region is None:
+            return Reference(ref, loc.center_ref, None)
+        center = loc.center_ref
+    center = check_point("center", center)
+    if center[2] <= 0.05:
+        return Reference(ref, center, None)
+    box = roi.reference_box(center, K, model.roi_spec)
+    return Reference(ref, center, _encode_crop(model, rgb, K, box))
+
+
+def encode_query(
+    model: TwoViewEstimator, ref: Reference, query: View, T_query_ref: np.ndarray
+) -> RoiView | None:
+    """The query view cut where the reference says the object can be, encoded.
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference`.
+        query: the query view (``rgb`` of any size, its ``K``).
+        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
+
+    Returns:
+        The query crop's ``RoiView``, or None when the centre is behind the query camera.
+    """
+    rgb = check_rgb("query.rgb", query.rgb)
+    K = check_K(query.K, rgb.shape, "query.K")
+    box = roi.query_box(ref.center_ref, T_query_ref, K, model.roi_spec)
+    if box is None:
+        return None
+    return _encode_crop(model, rgb, K, box)
+
+
+def _check_pose(T_query_ref: np.ndarray) -> np.ndarray:
+    T_query_ref = as_array(T_query_ref, "T_query_ref").astype(np.float64)
+    if T_query_ref.shape != (4, 4):
+        raise ValueError(f"T_query_ref: expected shape (4, 4), got {T_query_ref.shape}")
+    geometry.check_rigid("T_query_ref", T_query_ref)
+    baseline = float(np.linalg.norm(T_query_ref[:3, 3]))
+    if baseline <= 1e-3:
+        raise ValueError(
+            f"T_query_ref: expected a baseline > 1 mm between the cameras, got {baseline:.2e} m"
+        )
+    return T_query_ref
 
 
 def estimate(
@@ -99,29 +198,61 @@ def estimate(
     T_query_ref: np.ndarray,
     center: np.ndarray | None = None,
 ) -> Estimate:
-    """:func:`predict` on an encoded reference and a query view (the protocol's form).
+    """The pose from an encoded reference and a query view (the protocol's form).
 
     Args:
         model: the estimator.
         ref: from :func:`encode_reference`.
         query: the query view, same image size and ``K`` as the reference.
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
-        center: (3,) initial centre, reference camera, metres; None: ``ref.center_ref``.
+        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres (baseline
+            > 1 mm).
+        center: (3,) initial centre, reference camera, metres; None or ``ref.center_ref``:
+            the reference's crop is used, another centre re-crops the reference around it.
 
     Returns:
-        Estimate (see :func:`predict`).
+        Estimate; ``found=False`` (confidence 0, placeholder pose at the initial centre) when
+        nothing was localised, the centre is behind the query camera or the result is not
+        finite.
+
+    Raises:
+        ValueError: naming the argument, on a bad image, K, T_query_ref or center.
     """
-    K = np.asarray(ref.view.K, np.float64)
-    check_same_camera(query.K, K)
-    return predict(
-        model,
-        ref.view.rgb,
-        query.rgb,
-        K,
-        T_query_ref,
-        center=ref.center_ref if center is None else center,
-        ref_features=ref.features,
-    )
+    check_rgb("query.rgb", query.rgb)
+    check_same_camera(query.K, np.asarray(ref.view.K, np.float64))
+    if np.asarray(query.rgb).shape != np.asarray(ref.view.rgb).shape:
+        raise ValueError(
+            f"query.rgb: expected the shape of the reference image {ref.view.rgb.shape}, "
+            f"got {query.rgb.shape}"
+        )
+    T_query_ref = _check_pose(T_query_ref)
+    if center is not None:
+        center = check_point("center", center)
+        if not np.allclose(center, ref.center_ref, atol=1e-9):
+            ref = encode_reference(model, ref.view, center)
+    if ref.features is None:
+        return _not_found(model, ref.center_ref)
+    q = encode_query(model, ref, query, T_query_ref)
+    if q is None:
+        return _not_found(model, ref.center_ref)
+    dev = _device(model)
+
+    def t(x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x, dtype=torch.float32, device=dev)[None]
+
+    r = ref.features
+    with _EvalMode(model):
+        out = model.forward_features(
+            r.features, q.features, t(r.K), t(T_query_ref), t(ref.center_ref), t(q.K)
+        )
+        conf = float(confidence(model, out)[0])
+    level = out.fine if out.fine is not None else out.coarse
+    T = out.T_ref_obj[0].double().cpu().numpy()
+    kp = level.keypoints[0].double().cpu().numpy()
+    spread = level.spread[0].double().cpu().numpy()
+    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(kp))):
+        return _not_found(model, ref.center_ref)
+    T[:3, :3] = geometry.project_to_so3(torch.from_numpy(T[:3, :3])).numpy()  # float64
+    return Estimate(T, kp, spread, conf, True)
 
 
 def confidence(model: TwoViewEstimator, out: EstimatorOutput) -> torch.Tensor:
@@ -152,24 +283,22 @@ def predict(
     K: np.ndarray,
     T_query_ref: np.ndarray,
     center: np.ndarray | None = None,
-    ref_features: ViewFeatures | None = None,
 ) -> Estimate:
     """Estimate the object pose in the reference camera from two images.
 
+    :func:`encode_reference` then :func:`estimate`.
+
     Args:
         model: the estimator.
-        ref_rgb: (H, W, 3) uint8 reference image (any size; resized to the config size).
+        ref_rgb: (H, W, 3) uint8 reference image (any size).
         query_rgb: (H, W, 3) uint8 query image of the same size.
-        K: (3, 3) intrinsics of those images (rescaled with ``scale_intrinsics``).
+        K: (3, 3) intrinsics of both images.
         T_query_ref: (4, 4) rigid reference-to-query camera transform, metres; the
             baseline must exceed 1 mm.
-        center: (3,) initial centre in the reference camera, metres, or None (mask
-            centroid at the prior depth).
-        ref_features: ``encode_view(ref_rgb)`` computed before, or None.
+        center: (3,) initial centre in the reference camera, metres, or None (localised).
 
     Returns:
-        Estimate; ``found=False`` (confidence 0, placeholder pose at the prior centre or
-        ``center``) when the predicted reference mask is empty or the result is not finite.
+        Estimate (see :func:`estimate`).
 
     Raises:
         ValueError: naming the argument, on a bad image, K, T_query_ref or center.
@@ -179,71 +308,9 @@ def predict(
     if ref.shape != query.shape:
         raise ValueError(f"query_rgb: expected the shape of ref_rgb {ref.shape}, got {query.shape}")
     K = check_K(K, ref.shape)
-    T_query_ref = as_array(T_query_ref, "T_query_ref").astype(np.float64)
-    if T_query_ref.shape != (4, 4):
-        raise ValueError(f"T_query_ref: expected shape (4, 4), got {T_query_ref.shape}")
-    geometry.check_rigid("T_query_ref", T_query_ref)
-    baseline = float(np.linalg.norm(T_query_ref[:3, 3]))
-    if baseline <= 1e-3:
-        raise ValueError(
-            f"T_query_ref: expected a baseline > 1 mm between the cameras, got {baseline:.2e} m"
-        )
+    T_query_ref = _check_pose(T_query_ref)
     if center is not None:
         center = check_point("center", center)
-    W, H = model.image_size
-    if ref_features is not None:
-        want = (1, model.config.full_channels, H, W)
-        if tuple(ref_features.full.shape) != want:
-            raise ValueError(
-                f"ref_features: expected full features {want} (encode_view at the config "
-                f"size), got {tuple(ref_features.full.shape)}"
-            )
-    K_net = geometry.scale_intrinsics(K, W / ref.shape[1], H / ref.shape[0])
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.inference_mode():
-            return _predict(model, ref, query, K_net, T_query_ref, center, ref_features)
-    finally:
-        model.train(was_training)
-
-
-def _predict(
-    model: TwoViewEstimator,
-    ref: np.ndarray,
-    query: np.ndarray,
-    K_net: np.ndarray,
-    T_query_ref: np.ndarray,
-    center: np.ndarray | None,
-    ref_features: ViewFeatures | None,
-) -> Estimate:
-    """:func:`predict` after the checks (eval mode, inference mode; K at the config size)."""
-    dev = _device(model)
-    ref_small = resize_rgb(ref, model.image_size)
-    query_small = resize_rgb(query, model.image_size)
-    if ref_features is None:
-        feats = model.features(normalize_rgb(np.stack([ref_small, query_small])).to(dev))
-        ref_f = ViewFeatures(*(f[:1] for f in feats))
-        query_f = ViewFeatures(*(f[1:] for f in feats))
-    else:
-        ref_f = ref_features
-        query_f = model.features(normalize_rgb(query_small).to(dev))
-    K_t = torch.as_tensor(K_net, dtype=torch.float32, device=dev)[None]  # (1, 3, 3)
-    T_t = torch.as_tensor(T_query_ref, dtype=torch.float32, device=dev)[None]  # (1, 4, 4)
-    if center is None:
-        center_t = model.initial_center(ref_f.seg_logits, K_t)  # (1, 3)
-    else:
-        center_t = torch.as_tensor(center, dtype=torch.float32, device=dev)[None]
-    n_mask = int((ref_f.seg_logits[0, 0] > 0).sum())  # sigmoid > 0.5
-    if n_mask < model.config.min_mask_pixels:
-        return _not_found(model, center_t[0].double().cpu().numpy())
-    out = model.forward_features(ref_f, query_f, K_t, T_t, center_t)
-    level = out.fine if out.fine is not None else out.coarse
-    T = out.T_ref_obj[0].double().cpu().numpy()
-    kp = level.keypoints[0].double().cpu().numpy()
-    spread = level.spread[0].double().cpu().numpy()
-    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(kp))):
-        return _not_found(model, center_t[0].double().cpu().numpy())
-    T[:3, :3] = geometry.project_to_so3(torch.from_numpy(T[:3, :3])).numpy()  # float64
-    conf = float(confidence(model, out)[0])
-    return Estimate(T, kp, spread, conf, True)
+    eye = np.eye(4)
+    encoded = encode_reference(model, View(ref, K, eye), center)
+    return estimate(model, encoded, View(query, K, eye), T_query_ref)

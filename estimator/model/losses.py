@@ -124,8 +124,8 @@ def joint_loss(
 
     Per level: pose loss, smooth-L1 keypoint loss and KL to Gaussian heatmaps of
     ``sigma_cells * spacing``, the keypoint targets taken under the symmetry nearest to that
-    level's prediction. Per view: segmentation BCE and the vector-field smooth-L1 inside the
-    target mask.
+    level's prediction. Per view (crop): segmentation BCE and the vector-field smooth-L1
+    inside the target mask; the localisation's BCE on the whole reference image.
 
     Args:
         config: the weights (``beta1..3``, ``seg_weight``, ``vertex_weight``) and sigmas.
@@ -152,14 +152,19 @@ def joint_loss(
         )
     kp_query = geometry.transform_points(outputs.T_query_ref, kp_gt)  # (B, N, 3)
     seg_r, vert_r = view_losses(outputs.ref, targets.mask_ref, kp_gt, outputs.K)
-    seg_q, vert_q = view_losses(outputs.query, targets.mask_query, kp_query, outputs.K)
+    K_query = outputs.K if outputs.K_query is None else outputs.K_query
+    seg_q, vert_q = view_losses(outputs.query, targets.mask_query, kp_query, K_query)
     seg = 0.5 * (seg_r + seg_q)
     vertex = 0.5 * (vert_r + vert_q)
+    seg_loc = zero
+    if outputs.loc is not None and targets.mask_loc is not None:
+        m = targets.mask_loc.to(outputs.loc.seg_logits.dtype)
+        seg_loc = F.binary_cross_entropy_with_logits(outputs.loc.seg_logits[:, 0], m)
     total = (
         c.beta1 * (pose_c + pose_f)
         + c.beta2 * (kpt_c + kpt_f)
         + c.beta3 * (kl_c + kl_f)
-        + c.seg_weight * seg
+        + c.seg_weight * (seg + seg_loc)
         + c.vertex_weight * vertex
     )
-    return LossTerms(total, pose_c, kpt_c, kl_c, pose_f, kpt_f, kl_f, seg, vertex)
+    return LossTerms(total, pose_c, kpt_c, kl_c, pose_f, kpt_f, kl_f, seg, vertex, seg_loc)

@@ -1,13 +1,16 @@
 """``TwoViewEstimator``: the paper's coarse-to-fine two-view estimator (Section III).
 
-Pipeline of :meth:`TwoViewEstimator.forward` (identical in train and eval mode; only BatchNorm
-differs):
+Before the network sees a pair, the object is localised on the whole reference image and
+both views are cut around it (``estimator.roi``, ``model.inference``): the inputs are two
+crops at the config size with their own intrinsics and the initial centre they were cut
+around. Pipeline of :meth:`TwoViewEstimator.forward` (identical in train and eval mode; only
+BatchNorm differs):
 
-1. ``FeatureNet`` on both images -> full/quarter features, segmentation, vector field.
-2. Initial centre: the centroid of the predicted reference mask (pixels weighted by
-   ``relu(p - 0.5)``, detached), unprojected at ``config.prior_depth``; or ``center_ref`` when
-   the caller gives one (training may pass the ground-truth centre jittered by a few cm so
-   the coarse level sees the object while the segmentation is still untrained).
+1. ``FeatureNet`` on both crops (and, in training, on the whole reference image for the
+   localisation loss) -> full/quarter features, segmentation, vector field.
+2. Initial centre: ``center_ref`` (the RoI's; in training drawn from the true mask with the
+   test-time error, ``estimator.roi.RoiJitter``); without one, the crop mask's centroid at
+   ``config.prior_depth``.
 3. Coarse volume (``config.coarse_shape`` cells of ``config.coarse_spacing``) around the centre,
    3D head -> per-keypoint log-probabilities -> soft-argmax keypoints -> solver.
 4. Fine volume around the coarse estimate's object centre (``T_ref_obj`` applied to the
@@ -39,8 +42,11 @@ from estimator.model.records import (
     EstimatorOutput,
     EstimatorTargets,
     LevelOutput,
+    Localisation,
     LossTerms,
+    RoiView,
 )
+from estimator.roi import RoiSpec
 from estimator.types import Estimate, Reference, View
 
 __all__ = ["TwoViewEstimator"]
@@ -254,14 +260,18 @@ class TwoViewEstimator(nn.Module):
         """
         B = batch.ref_rgb.shape[0]
         H, W = self.config.image_height, self.config.image_width
-        for name in ("ref_rgb", "query_rgb"):
+        names = ["ref_rgb", "query_rgb"] + (["loc_rgb"] if batch.loc_rgb is not None else [])
+        for name in names:
             x = getattr(batch, name)
             if tuple(x.shape) != (B, 3, H, W):
                 raise ValueError(f"batch.{name}: expected ({B}, 3, {H}, {W}), got {tuple(x.shape)}")
-        feats = self.features(torch.cat([batch.ref_rgb, batch.query_rgb], 0))
+        feats = self.features(torch.cat([getattr(batch, n) for n in names], 0))
         ref = ViewFeatures(*(f[:B] for f in feats))
-        query = ViewFeatures(*(f[B:] for f in feats))
-        return self.forward_features(ref, query, batch.K, batch.T_query_ref, batch.center_ref)
+        query = ViewFeatures(*(f[B : 2 * B] for f in feats))
+        loc = ViewFeatures(*(f[2 * B :] for f in feats)) if batch.loc_rgb is not None else None
+        return self.forward_features(
+            ref, query, batch.K, batch.T_query_ref, batch.center_ref, batch.K_query, loc
+        )
 
     def forward_features(
         self,
@@ -270,13 +280,16 @@ class TwoViewEstimator(nn.Module):
         K: torch.Tensor,
         T_query_ref: torch.Tensor,
         center_ref: torch.Tensor | None = None,
+        K_query: torch.Tensor | None = None,
+        loc: ViewFeatures | None = None,
     ) -> EstimatorOutput:
         """The 3D part of :meth:`forward` on already computed features (same arguments)."""
         B = K.shape[0]
+        K_query = K if K_query is None else K_query
         eye = torch.eye(4, dtype=K.dtype, device=K.device).expand(B, 4, 4)
         views = [
             ([ref.full, ref.quarter, torch.sigmoid(ref.seg_logits)], K, eye),
-            ([query.full, query.quarter, torch.sigmoid(query.seg_logits)], K, T_query_ref),
+            ([query.full, query.quarter, torch.sigmoid(query.seg_logits)], K_query, T_query_ref),
         ]
         center = self.initial_center(ref.seg_logits, K) if center_ref is None else center_ref
         center = center.to(K.dtype)
@@ -296,7 +309,9 @@ class TwoViewEstimator(nn.Module):
                 self.fine_head, fine_center, self.fine_shape, self.fine_spacing, views
             )
             T_final = fine.solver.T_ref_obj
-        return EstimatorOutput(ref, query, center, coarse, fine, T_final, K, T_query_ref)
+        return EstimatorOutput(
+            ref, query, center, coarse, fine, T_final, K, T_query_ref, K_query, loc
+        )
 
     def loss(self, outputs: EstimatorOutput, targets: EstimatorTargets) -> LossTerms:
         """The paper's joint loss (see :func:`estimator.model.losses.joint_loss`).
@@ -319,44 +334,55 @@ class TwoViewEstimator(nn.Module):
         K: np.ndarray,
         T_query_ref: np.ndarray,
         center: np.ndarray | None = None,
-        ref_features: ViewFeatures | None = None,
     ) -> Estimate:
         """Estimate the object pose in the reference camera from two images.
 
         See :func:`estimator.model.inference.predict` (same arguments after ``self``).
 
         Args:
-            ref_rgb: (H, W, 3) uint8 reference image (any size; resized to the config size).
+            ref_rgb: (H, W, 3) uint8 reference image (any size).
             query_rgb: (H, W, 3) uint8 query image of the same size.
             K: (3, 3) intrinsics of those images.
             T_query_ref: (4, 4) rigid reference-to-query camera transform, metres (baseline
                 > 1 mm).
-            center: (3,) initial centre in the reference camera, metres, or None (mask
-                centroid at the prior depth).
-            ref_features: ``encode_view(ref_rgb)`` computed before, or None.
+            center: (3,) initial centre in the reference camera, metres, or None (localised
+                on the reference image).
 
         Returns:
-            Estimate; ``found=False`` when the predicted reference mask is empty or the
+            Estimate; ``found=False`` when nothing is localised on the reference or the
             result is not finite.
 
         Raises:
             ValueError: naming the argument, on a bad image, K, T_query_ref or center.
         """
-        return inference.predict(self, ref_rgb, query_rgb, K, T_query_ref, center, ref_features)
+        return inference.predict(self, ref_rgb, query_rgb, K, T_query_ref, center)
+
+    def localise(self, rgb: np.ndarray, K: np.ndarray) -> Localisation:
+        """The object's mask and initial centre on a whole image (``inference.localise``)."""
+        return inference.localise(self, rgb, K)
 
     def encode_view(self, rgb: np.ndarray) -> ViewFeatures:
-        """Features of one (H, W, 3) uint8 image (see ``inference.encode_view``)."""
+        """Features of one (H, W, 3) uint8 image resized to the config size."""
         return inference.encode_view(self, rgb)
 
     def confidence(self, out: EstimatorOutput) -> torch.Tensor:
         """(B,) confidences in [0, 1] (see :func:`estimator.model.inference.confidence`)."""
         return inference.confidence(self, out)
 
+    @property
+    def roi_spec(self) -> RoiSpec:
+        """The region-of-interest settings for this object (``estimator.roi``)."""
+        return self.config.roi_spec(self.diameter)
+
     # ------------------------------------------------------------------ PoseEstimator
 
     def encode_reference(self, ref: View) -> Reference:
-        """Features and initial centre of a reference view (see ``inference.encode_reference``)."""
+        """Localise, then encode the reference crop (see ``inference.encode_reference``)."""
         return inference.encode_reference(self, ref)
+
+    def encode_query(self, ref: Reference, query: View, T_query_ref: np.ndarray) -> RoiView | None:
+        """The query crop where the reference says the object is, encoded (or None)."""
+        return inference.encode_query(self, ref, query, T_query_ref)
 
     def estimate(
         self,
@@ -367,7 +393,7 @@ class TwoViewEstimator(nn.Module):
         center: np.ndarray | None = None,
         rng: np.random.Generator | None = None,
     ) -> Estimate:
-        """:meth:`predict` on an encoded reference and a query view (the protocol's form).
+        """The pose from an encoded reference and a query view (the protocol's form).
 
         Args:
             ref: from :meth:`encode_reference`.
@@ -377,7 +403,7 @@ class TwoViewEstimator(nn.Module):
             rng: unused (the network is deterministic).
 
         Returns:
-            Estimate (see :meth:`predict`).
+            Estimate (see :func:`estimator.model.inference.estimate`).
         """
         return inference.estimate(self, ref, query, T_query_ref, center)
 

@@ -21,7 +21,9 @@ __all__ = [
     "EstimatorOutput",
     "EstimatorTargets",
     "LevelOutput",
+    "Localisation",
     "LossTerms",
+    "RoiView",
     "StoredObject",
 ]
 
@@ -55,15 +57,21 @@ class StoredObject:
 
 
 class EstimatorInput(NamedTuple):
-    """A batch of pairs at the config size.
+    """A batch of pairs at the config size: two crops and the whole reference image.
+
+    The crops are cut around the initial centre (``estimator.roi``); the whole reference
+    image is what the object was localised on.
 
     Attributes:
-        ref_rgb: (B, 3, H, W) reference images, float, :func:`normalize_rgb`-normalised.
-        query_rgb: (B, 3, H, W) query images, same normalisation.
-        K: (B, 3, 3) intrinsics of both images at the config size (W x H).
+        ref_rgb: (B, 3, H, W) reference crops, float, :func:`normalize_rgb`-normalised.
+        query_rgb: (B, 3, H, W) query crops, same normalisation.
+        K: (B, 3, 3) intrinsics of the reference crops (W x H).
         T_query_ref: (B, 4, 4) reference-camera to query-camera transform, metres.
-        center_ref: (B, 3) initial centre in the reference camera, metres, or None (then the
-            mask centroid at the prior depth).
+        center_ref: (B, 3) initial centre in the reference camera, metres (the crops are
+            cut around it), or None (then the crop mask's centroid at the prior depth).
+        K_query: (B, 3, 3) intrinsics of the query crops; None: ``K``.
+        loc_rgb: (B, 3, H, W) whole reference images resized to the config size (trains
+            the localisation), or None.
     """
 
     ref_rgb: torch.Tensor
@@ -71,6 +79,37 @@ class EstimatorInput(NamedTuple):
     K: torch.Tensor
     T_query_ref: torch.Tensor
     center_ref: torch.Tensor | None = None
+    K_query: torch.Tensor | None = None
+    loc_rgb: torch.Tensor | None = None
+
+
+class RoiView(NamedTuple):
+    """One view cut to the region of interest and encoded (``estimator.roi``).
+
+    Attributes:
+        features: ViewFeatures of the crop, batch 1, config size.
+        K: (3, 3) float64 intrinsics of the crop.
+        box: (u0, v0, u1, v1) the crop's box in the full image, pixels.
+    """
+
+    features: ViewFeatures
+    K: np.ndarray
+    box: tuple
+
+
+class Localisation(NamedTuple):
+    """Where the localisation found the object on the whole reference image.
+
+    Attributes:
+        prob: (H, W) float32 mask probabilities at the config size.
+        region: the most probable component (``roi.Region``, config-size pixels) or None.
+        center_ref: (3,) initial centre, reference camera, metres (the principal point at
+            the prior depth when nothing was found).
+    """
+
+    prob: np.ndarray
+    region: Any
+    center_ref: np.ndarray
 
 
 class LevelOutput(NamedTuple):
@@ -103,8 +142,10 @@ class EstimatorOutput(NamedTuple):
         coarse: the coarse level.
         fine: the fine level, or None when ``config.use_fine`` is False.
         T_ref_obj: (B, 4, 4) final object pose in the reference camera.
-        K: (B, 3, 3) the input intrinsics (for the vector-field targets).
+        K: (B, 3, 3) the reference crops' intrinsics (for the vector-field targets).
         T_query_ref: (B, 4, 4) the input relative pose.
+        K_query: (B, 3, 3) the query crops' intrinsics.
+        loc: features of the whole reference images (``loc_rgb``), or None.
     """
 
     ref: ViewFeatures
@@ -115,6 +156,8 @@ class EstimatorOutput(NamedTuple):
     T_ref_obj: torch.Tensor
     K: torch.Tensor
     T_query_ref: torch.Tensor
+    K_query: torch.Tensor | None = None
+    loc: ViewFeatures | None = None
 
 
 class EstimatorTargets(NamedTuple):
@@ -125,11 +168,13 @@ class EstimatorTargets(NamedTuple):
         mask_ref: (B, H, W) bool object mask of the reference image (the visible mask is
             what PVNet trains on).
         mask_query: (B, H, W) bool object mask of the query image.
+        mask_loc: (B, H, W) bool visible mask of the whole reference image, or None.
     """
 
     T_ref_obj: torch.Tensor
     mask_ref: torch.Tensor
     mask_query: torch.Tensor
+    mask_loc: torch.Tensor | None = None
 
 
 class LossTerms(NamedTuple):
@@ -140,8 +185,9 @@ class LossTerms(NamedTuple):
             + seg_weight * seg + vertex_weight * vertex.
         pose_coarse, keypoint_coarse, kl_coarse: the coarse level's unweighted terms.
         pose_fine, keypoint_fine, kl_fine: the fine level's (0 without the fine level).
-        seg: BCE of the segmentation logits, mean over both views.
-        vertex: PVNet vector-field smooth-L1 inside the mask, mean over both views.
+        seg: BCE of the segmentation logits, mean over both crops.
+        vertex: PVNet vector-field smooth-L1 inside the mask, mean over both crops.
+        seg_loc: BCE of the localisation (whole reference image; 0 without ``loc_rgb``).
     """
 
     total: torch.Tensor
@@ -153,3 +199,4 @@ class LossTerms(NamedTuple):
     kl_fine: torch.Tensor
     seg: torch.Tensor
     vertex: torch.Tensor
+    seg_loc: torch.Tensor

@@ -75,6 +75,13 @@ class TrainConfig:
     center_jitter_m: float = 0.03
     """Std (metres, per axis) of the jitter added to the training initial centre (the ground-truth
     mask centroid unprojected at ``prior_depth``, as at test time with a perfect mask)."""
+    roi: bool = True
+    """Train on crops around the object (``estimator.roi``, as the estimator runs); False:
+    whole images resized (the first round's data path, kept for old configs)."""
+    roi_shift: float = 0.15
+    """RoI jitter: the initial centre's image shift, up to this fraction of the mask extent."""
+    roi_depth_scale: tuple[float, float] = (0.8, 1.25)
+    """RoI jitter: its depth is scaled by a log-uniform factor in this range."""
     val_every: int = 250
     """Validate every this many steps (and at the end)."""
     ckpt_every: int = 100

@@ -31,14 +31,18 @@ def batch_to_model(
 ) -> tuple[EstimatorInput, EstimatorTargets]:
     """Turn a collated ``PairSample`` batch into the estimator's input and targets.
 
+    A batch cut to the region of interest (``PairDataset(roi=...)``: finite ``center_ref``)
+    keeps its centre, both crops' intrinsics and the whole reference image for the
+    localisation loss; ``center_jitter_m`` is then unused.
+
     Args:
         batch: a collated ``data.PairSample`` (images (B, 3, H, W) in [0, 1] at the config size).
         model: the estimator (its ``initial_center`` and config are used).
         device: where the tensors go.
-        center_jitter_m: None: the initial centre is left to the model (predicted mask, as at
-            test time); else the ground-truth visible mask's centroid unprojected at the prior
-            depth plus Gaussian jitter of this std (metres), or the true centre where the mask
-            is empty.
+        center_jitter_m: without a RoI: None: the initial centre is left to the model
+            (predicted mask); else the ground-truth visible mask's centroid unprojected at
+            the prior depth plus Gaussian jitter of this std (metres), or the true centre
+            where the mask is empty.
 
     Returns:
         (EstimatorInput, EstimatorTargets) on ``device``.
@@ -46,6 +50,20 @@ def batch_to_model(
     K = batch.K.to(device)
     T_ref_obj = batch.T_ref_obj.to(device)
     mask_ref = batch.mask_ref.to(device)
+    if bool(torch.isfinite(batch.center_ref).all()):
+        inp = EstimatorInput(
+            normalize_unit(batch.ref_rgb.to(device)),
+            normalize_unit(batch.query_rgb.to(device)),
+            K,
+            batch.T_query_ref.to(device),
+            batch.center_ref.to(device),
+            batch.K_query.to(device),
+            normalize_unit(batch.loc_rgb.to(device)),
+        )
+        tgt = EstimatorTargets(
+            T_ref_obj, mask_ref, batch.mask_query.to(device), batch.mask_loc.to(device)
+        )
+        return inp, tgt
     center = None
     if center_jitter_m is not None:
         logits = (mask_ref.float() * 20.0 - 10.0)[:, None]  # (B, 1, H, W) ~ a perfect mask
@@ -61,17 +79,33 @@ def batch_to_model(
         K,
         batch.T_query_ref.to(device),
         center,
+        batch.K_query.to(device),
     )
     return inp, EstimatorTargets(T_ref_obj, mask_ref, batch.mask_query.to(device))
 
 
 def build_estimator(
-    cfg: TrainConfig, object_model: Any, prior_depth: float | None
+    cfg: TrainConfig,
+    object_model: Any,
+    prior_depth: float | None,
+    size_depth_factor: float | None = None,
 ) -> TwoViewEstimator:
-    """The estimator of a run: the preset, the overrides and the dataset's prior depth."""
+    """The estimator of a run: the preset, the overrides and the dataset's calibration.
+
+    Args:
+        cfg: the run.
+        object_model: the object.
+        prior_depth: the training pairs' mean object depth (unless the overrides set one).
+        size_depth_factor: ``PairDataset.size_depth_factor`` (unless the overrides set one).
+
+    Returns:
+        The (untrained) estimator.
+    """
     overrides = dict(cfg.estimator)
     if "prior_depth" not in overrides and prior_depth is not None:
         overrides["prior_depth"] = round(float(prior_depth), 4)
+    if "size_depth_factor" not in overrides and size_depth_factor is not None:
+        overrides["size_depth_factor"] = round(float(size_depth_factor), 4)
     config = EstimatorConfig.preset(cfg.preset, **overrides)
     return TwoViewEstimator(config, object_model)
 

@@ -37,7 +37,9 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from estimator.data import PairDataset
 from estimator.io import atomic_write_text, ensure_writable_dir
+from estimator.model import EstimatorConfig
 from estimator.objects import ObjectModel
+from estimator.roi import RoiJitter
 from estimator.training.checkpoints import (
     atomic_torch_save,
     check_resume_compatible,
@@ -167,15 +169,25 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
         probe = PairDataset(train_scenes, cfg.obj_id, (8, 8), skip_bad=cfg.skip_bad)
     if len(probe) == 0:
         raise ValueError(f"data: no pairs of obj_id {cfg.obj_id} in {list(cfg.data)}")
-    model = build_estimator(cfg, obj, probe.mean_object_depth).to(device)
+    base = EstimatorConfig.preset(cfg.preset, **dict(cfg.estimator))
+    factor = None
+    if cfg.roi and "size_depth_factor" not in cfg.estimator:  # calibrated on the training data
+        sized = PairDataset(train_scenes, cfg.obj_id, (base.image_width, base.image_height))
+        factor = sized.size_depth_factor(float(obj.diameter))
+    model = build_estimator(cfg, obj, probe.mean_object_depth, factor).to(device)
     model.set_precision(cfg.precision)  # convolutions in bf16 where supported (autocast)
     torch.manual_seed(cfg.seed + 1 + rank)  # distinct augmentation/jitter streams per rank
     est_cfg = model.config
     size = (est_cfg.image_width, est_cfg.image_height)
-    train_ds = PairDataset(train_scenes, cfg.obj_id, size, cfg.augment, skip_bad=cfg.skip_bad)
+    spec = model.roi_spec if cfg.roi else None
+    jitter = RoiJitter(cfg.roi_shift, tuple(cfg.roi_depth_scale)) if cfg.roi else None
+    train_ds = PairDataset(
+        train_scenes, cfg.obj_id, size, cfg.augment, skip_bad=cfg.skip_bad, roi=spec,
+        roi_jitter=jitter,
+    )  # fmt: skip
     val_loader = None
-    if val_scenes and rank == 0:
-        val_ds = PairDataset(val_scenes, cfg.obj_id, size, False, skip_bad=cfg.skip_bad)
+    if val_scenes and rank == 0:  # the RoI from the true mask without jitter
+        val_ds = PairDataset(val_scenes, cfg.obj_id, size, False, skip_bad=cfg.skip_bad, roi=spec)
         n = min(len(val_ds), cfg.val_max_pairs)
         idx = np.linspace(0, len(val_ds) - 1, n).round().astype(int).tolist() if n else []
         val_loader = DataLoader(torch.utils.data.Subset(val_ds, idx), batch_size=cfg.batch_size)

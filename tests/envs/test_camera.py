@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from envs.camera import intrinsics_from_fovy, look_at, sample_view_on_cap
+from envs.camera import intrinsics_from_fovy, look_at, look_at_pixel, sample_view_on_cap
 from estimator.geometry import check_rigid, invert_transform, project, transform_points
 
 
@@ -115,3 +115,49 @@ def test_sample_view_on_cap_fixed_values():
 def test_sample_view_on_cap_bad_input(kwargs, name):
     with pytest.raises(ValueError, match=name):
         sample_view_on_cap(np.random.default_rng(0), np.zeros(3), **kwargs)
+
+
+def test_look_at_pixel_puts_the_target_at_the_pixel():
+    rng = np.random.default_rng(3)
+    K = intrinsics_from_fovy(45.0, 320, 240)
+    for _ in range(200):
+        target = rng.uniform(-0.2, 0.2, size=3)
+        eye = target + rng.normal(size=3) * 0.5
+        uv = rng.uniform([0.0, 0.0], [319.0, 239.0])
+        T = look_at_pixel(eye, target, K, uv, roll_deg=rng.uniform(-180, 180))
+        _rotation_is_proper(T)
+        np.testing.assert_allclose(T[:3, 3], eye)
+        p, z = project(transform_points(invert_transform(T), target[None]), K)
+        np.testing.assert_allclose(p[0], uv, atol=1e-6)
+        assert z[0] > 0
+
+
+def test_look_at_pixel_at_the_principal_point_is_look_at():
+    K = intrinsics_from_fovy(45.0, 64, 48)
+    eye, target = [0.3, -0.4, 0.5], [0.0, 0.1, 0.02]
+    np.testing.assert_array_equal(look_at_pixel(eye, target, K, K[:2, 2]), look_at(eye, target))
+
+
+def test_look_at_pixel_roll_turns_the_image_about_the_target_ray():
+    K = intrinsics_from_fovy(45.0, 64, 48)
+    eye, target = [0.5, 0.0, 0.4], [0.0, 0.0, 0.0]
+    T0, T30 = look_at(eye, target), look_at_pixel(eye, target, K, K[:2, 2], roll_deg=30.0)
+    np.testing.assert_allclose(T30[:3, 2], T0[:3, 2], atol=1e-12)  # same optical axis
+    assert math.degrees(math.acos(T30[:3, 0] @ T0[:3, 0])) == pytest.approx(30.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(eye=[1.0, 0.0, 0.0]), "eye"),  # at the target
+        (dict(K=np.eye(2)), "K"),
+        (dict(K=np.diag([-1.0, 1.0, 1.0])), "K"),
+        (dict(uv=[1.0, 2.0, 3.0]), "uv"),
+        (dict(uv=[np.nan, 2.0]), "uv"),
+        (dict(roll_deg=np.inf), "roll_deg"),
+    ],
+)
+def test_look_at_pixel_bad_input(kwargs, name):
+    args = dict(eye=[0.0, 0.0, 1.0], target=[1.0, 0.0, 0.0], K=np.eye(3), uv=[0.0, 0.0])
+    with pytest.raises(ValueError, match=name):
+        look_at_pixel(**{**args, **kwargs})

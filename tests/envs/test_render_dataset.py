@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
-from envs.dataset import TrajectoryConfig, render_dataset, sample_trajectory
+from envs.dataset import render_dataset
 from envs.scene import SceneConfig
+from envs.viewpoints import ViewpointConfig
 from estimator import bop
 from estimator.data import PairDataset
-from estimator.geometry import invert_transform, project, transform_points
+from estimator.geometry import project, transform_points
 from estimator.objects import ObjectModel
 
 pytestmark = pytest.mark.filterwarnings("ignore:depth beyond")
@@ -44,8 +46,7 @@ def test_layout_and_stats(dataset):
     assert (root / "models" / "models_info.json").is_file()
     assert (root / "models" / "obj_000008.ply").is_file()  # mug: 1 + index in the names
     assert (root / "camera.json").is_file()
-    cfg = TrajectoryConfig()
-    assert cfg.min_baseline_m <= stats.baseline_min_m <= stats.baseline_max_m <= cfg.max_baseline_m
+    assert 0.0 < stats.baseline_min_m <= stats.baseline_mean_m <= stats.baseline_max_m < 1.0
 
 
 def test_projected_model_points_land_in_masks(dataset):
@@ -76,7 +77,7 @@ def test_seeds_and_dataset_loader(dataset):
     root, _, _ = dataset
     ds = PairDataset(root / "train", obj_id=8, image_size=(32, 24))
     assert len(ds) == 4  # 2 scenes x 2 adjacent pairs
-    assert 0.0 < float(ds[0].baseline_m) < TrajectoryConfig().max_baseline_m + 1e-6
+    assert 0.0 < float(ds[0].baseline_m) < 1.0
     # scenes differ (seed = base seed + scene id)
     a, b = (bop.read_scene(d)[0] for d in bop.list_scene_dirs(root / "train"))
     assert not np.allclose(a.T_cam_world, b.T_cam_world)
@@ -118,18 +119,30 @@ def test_incomplete_scene_is_rewritten(tmp_path):
     assert not list(scene.glob(".*.tmp"))
 
 
-def test_trajectory_baseline_statistics():
-    cfg = TrajectoryConfig()
-    rng = np.random.default_rng(0)
-    center = np.array([0.0, 0.0, 0.05])
-    poses = sample_trajectory(rng, center, 2000, cfg)
-    c = np.array([T[:3, 3] for T in poses])
-    steps = np.linalg.norm(np.diff(c, axis=0), axis=1)
-    assert steps.mean() == pytest.approx(0.17, abs=0.01)
-    assert 0.004 <= steps.min() < 0.006
-    r = np.linalg.norm(c - center, axis=1)
-    assert r.min() >= 0.45 - 1e-9 and r.max() <= 0.75 + 1e-9
-    # every camera looks at the target centre (within the jitter)
-    for T in poses[:50]:
-        p = transform_points(invert_transform(T), center[None])[0]
-        assert np.degrees(np.arctan2(np.linalg.norm(p[:2]), p[2])) < 3.0
+def test_render_info_records_the_viewpoints(dataset):
+    root, _, _ = dataset
+    info = json.loads((root / "train" / bop.RENDER_INFO).read_text())
+    assert info["viewpoints"] == json.loads(json.dumps(dataclasses.asdict(ViewpointConfig())))
+    assert "trajectory" not in info
+
+
+def test_occluded_split_redraws_hidden_views(tmp_path):
+    vp = ViewpointConfig(image_fraction=0.0, roll_deg=0.0)
+    stats = render_dataset(
+        tmp_path, "mug", num_scenes=2, views_per_scene=3, progress=False, split="test_occ",
+        scene_config=SceneConfig(width=64, height=48), viewpoints=vp, occluded=True,
+    )  # fmt: skip
+    assert stats.visib_fract_min >= 0.1 - 1e-9
+    info = json.loads((tmp_path / "test_occ" / bop.RENDER_INFO).read_text())
+    assert info["viewpoints"]["elevation_deg"] == [10.0, 40.0]
+    assert info["viewpoints"]["min_visib_fract"] == pytest.approx(0.1)
+
+
+def test_target_lookalikes_join_the_distractor_pool():
+    from envs.scene import TabletopScene
+
+    cfg = SceneConfig(width=32, height=24, target_lookalikes=2, builtin_distractors=False)
+    with TabletopScene("mug", cfg) as scene:
+        assert scene.pool_names[-2:] == ["look_0", "look_1"]
+    with pytest.raises(ValueError, match="target_lookalikes"):
+        SceneConfig(target_lookalikes=-1)

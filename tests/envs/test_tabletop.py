@@ -400,6 +400,29 @@ def test_bad_settings():
         TabletopEnv(estimator=42, scene_config=SMALL)
     with pytest.raises(ValueError, match="render_mode"):
         TabletopEnv(render_mode="human", **KW)
+    with pytest.raises(ValueError, match="aim_fraction"):
+        TabletopEnv(aim_fraction=1.5, **KW)
+    with pytest.raises(ValueError, match="elevation_deg"):
+        TabletopEnv(elevation_deg=(30.0, 20.0), **KW)
+
+
+def test_reference_camera_aim_fraction_and_roll():
+    """aim_fraction / roll_deg: the reference camera comes from ``envs.viewpoints``."""
+    e = TabletopEnv(aim_fraction=0.8, roll_deg=20.0, jitter_m=0.0, min_visib_ref=0.0, **KW)
+    try:
+        W, H = SMALL.width, SMALL.height
+        offsets = []
+        for seed in range(20):
+            _, info = e.reset(seed=seed)
+            c = e.scene.target_center_world
+            p = transform_points(invert_transform(info["T_world_cam_ref"]), c[None])
+            uv, _ = project(p, info["K"])
+            offsets.append(uv[0] - [(W - 1) / 2, (H - 1) / 2])
+        offsets = np.abs(np.array(offsets))
+        assert offsets[:, 0].max() <= 0.4 * W + 1e-6 and offsets[:, 1].max() <= 0.4 * H + 1e-6
+        assert offsets[:, 0].max() > 0.2 * W  # no longer at the image centre
+    finally:
+        e.close()
 
 
 # ----------------------------------------------------------------------------- two-view estimator

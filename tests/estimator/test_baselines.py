@@ -141,6 +141,9 @@ def test_baselines_implement_the_protocol(kind):
 
     obj, (ref_view, query_view) = _tiny_views()
     est = TwoViewEstimator(EstimatorConfig.preset("tiny"), obj).eval()
+    with torch.no_grad():  # an untrained net localises nothing: force a whole-image mask
+        est.feature_net.seg_head.weight.zero_()
+        est.feature_net.seg_head.bias.fill_(10.0)
     b = (
         MonocularBaseline(est, 16)
         if kind == "pvnet-monocular"

@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from estimator import geometry
 from estimator.features import normalize_rgb
+from estimator.imaging import crop_with_K
 from estimator.model import (
     CHECKPOINT_FORMAT,
     EstimatorConfig,
@@ -17,9 +18,10 @@ from estimator.model import (
     EstimatorTargets,
     StoredObject,
     TwoViewEstimator,
+    inference,
 )
 from estimator.objects import ObjectModel
-from estimator.types import Estimate
+from estimator.types import Estimate, View
 
 EXTENTS = (0.08, 0.06, 0.04)
 
@@ -279,21 +281,30 @@ def test_predict_returns_a_valid_estimate(tiny):
     geometry.check_rigid("T_ref_obj", est.T_ref_obj, atol=1e-6)
     assert est.keypoints_ref.shape == (9, 3) and est.keypoint_spread.shape == (9,)
     assert 0.0 <= est.confidence <= 1.0
-    # Reusing the reference features gives the same estimate.
-    again = tiny.predict(ref, query, K, T, ref_features=tiny.encode_view(ref))
+    # The protocol's two calls (reference encoded once) give the same estimate.
+    eye = np.eye(4)
+    encoded = tiny.encode_reference(View(ref, K, eye))
+    again = tiny.estimate(encoded, View(query, K, eye), T)
     np.testing.assert_allclose(again.T_ref_obj, est.T_ref_obj, atol=1e-5)
     assert not tiny.training  # predict restores the mode
 
 
-def test_predict_resizes_images_and_rescales_K(tiny):
+def test_reference_crop_does_not_depend_on_the_image_resolution(tiny):
+    """The crop around a centre has the same intrinsics and pixels at 1x and at 2x."""
     _set_mask_bias(tiny, 10.0)
-    ref, query, K, T = _pair_np(tiny.config)
-    big = [cv2.resize(x, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST) for x in (ref, query)]
+    ref, _, K, _ = _pair_np(tiny.config)
+    ref = cv2.GaussianBlur(ref, (0, 0), 3.0)  # smooth: bilinear sampling at both sizes agrees
+    big = cv2.resize(ref, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
     K_big = geometry.scale_intrinsics(K, 2.0)
-    # INTER_AREA by exactly 1/2 undoes INTER_NEAREST x2, so both calls see the same input.
-    a = tiny.predict(ref, query, K, T, center=np.array([0.0, 0.0, 0.6]))
-    b = tiny.predict(big[0], big[1], K_big, T, center=np.array([0.0, 0.0, 0.6]))
-    np.testing.assert_allclose(a.T_ref_obj, b.T_ref_obj, atol=1e-5)
+    center = np.array([0.01, -0.02, 0.6])
+    small_ref = inference.encode_reference(tiny, View(ref, K, np.eye(4)), center)
+    big_ref = inference.encode_reference(tiny, View(big, K_big, np.eye(4)), center)
+    np.testing.assert_allclose(small_ref.features.K, big_ref.features.K, atol=1e-9)
+    box_small, box_big = np.array(small_ref.features.box), np.array(big_ref.features.box)
+    np.testing.assert_allclose(box_big, 2 * box_small + 0.5, atol=1e-9)  # pixel centres
+    crop_small, _ = crop_with_K(ref, K, small_ref.features.box, tiny.image_size)
+    crop_big, _ = crop_with_K(big, K_big, big_ref.features.box, tiny.image_size)
+    assert np.abs(crop_small.astype(int) - crop_big.astype(int)).mean() < 2.0
 
 
 def test_empty_mask_is_not_found(tiny):

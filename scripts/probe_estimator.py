@@ -1,0 +1,99 @@
+"""Shortcut probes of an estimator (``envs.probes``): figures with 95 % bootstrap intervals.
+
+    python scripts/probe_estimator.py --estimator checkpoints/estimator-mug.pt
+    python scripts/probe_estimator.py --estimator checkpoints/estimator-lmo-ape.pt --object lmo:1
+
+(a) the predicted mask's centroid error (pixels at 160 x 120) with the camera aimed at the
+object and 10 / 25 / 40 % of the image width away; (b) success with the query camera looking
+at the true centre vs 10 cm off, on the same pairs; (c) found on blank, noise and
+object-absent reference images; (d) found and success with the object at 0.35 m and 1.2 m.
+Scenes are drawn from held-out seeds (``--seed``, default 3_000_000: no training or test
+split uses them).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from envs.objects import resolve_object
+from envs.probes import absent_probe, aim_probe, depth_probe, fixation_probe
+from estimator.evaluation.intervals import bootstrap_mean, paired_difference
+from estimator.io import atomic_write_json
+from estimator.loading import load_estimator
+
+
+def _pct(x: np.ndarray) -> str:
+    iv = bootstrap_mean(np.asarray(x, np.float64))
+    return f"{100 * iv.value:5.1f} % [{100 * iv.low:5.1f}, {100 * iv.high:5.1f}]"
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--estimator", required=True, help="exported estimator or checkpoint")
+    p.add_argument("--object", default="mug", help="built-in name or lmo:<obj_id>")
+    p.add_argument("--seed", type=int, default=3_000_000, help="first scene seed")
+    p.add_argument("--aim-scenes", type=int, default=100)
+    p.add_argument("--fixation-pairs", type=int, default=200)
+    p.add_argument("--absent-scenes", type=int, default=50)
+    p.add_argument("--depth-scenes", type=int, default=100)
+    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    p.add_argument("--json", default=None, help="also write the figures here")
+    args = p.parse_args(argv)
+
+    obj = resolve_object(args.object)
+    est = load_estimator(args.estimator, obj, precision=args.precision)
+    s0 = args.seed
+    report: dict = {"estimator": args.estimator, "object": args.object, "seed": s0}
+
+    aim = aim_probe(est, range(s0, s0 + args.aim_scenes), object_model=obj)
+    print(f"(a) mask centroid error at 160x120, {args.aim_scenes} scenes, camera at 0.6 m")
+    report["aim"] = {}
+    for o, err in aim.items():
+        found = np.isfinite(err)
+        med = float(np.median(err[found])) if found.any() else float("nan")
+        iv = bootstrap_mean(found.astype(float))
+        print(
+            f"    offset {100 * o:4.0f} % of W: median {med:5.2f} px, 90th pct "
+            f"{np.percentile(err[found], 90) if found.any() else np.nan:5.2f} px, "
+            f"found {100 * iv.value:5.1f} %"
+        )
+        report["aim"][str(o)] = {"median_px": med, "found": iv.value, "errors": err.tolist()}
+
+    s1 = s0 + 10_000
+    fix = fixation_probe(est, range(s1, s1 + args.fixation_pairs), object_model=obj)
+    diff = paired_difference(fix["off"].astype(float), fix["true"].astype(float))
+    print(f"(b) fixation, {args.fixation_pairs} pairs (query moved 10-30 cm sideways/up/down)")
+    print(f"    looking at the true centre: {_pct(fix['true'])}")
+    print(f"    looking 10 cm off it:       {_pct(fix['off'])}")
+    print(
+        f"    off - true: {100 * diff.value:+5.1f} points "
+        f"[{100 * diff.low:+5.1f}, {100 * diff.high:+5.1f}]"
+    )
+    report["fixation"] = {k: v.tolist() for k, v in fix.items()}
+    report["fixation"]["difference"] = diff._asdict()
+
+    s2 = s0 + 20_000
+    absent = absent_probe(est, range(s2, s2 + args.absent_scenes), object_model=obj)
+    print(f"(c) found on images without the object, {args.absent_scenes} each")
+    for k in ("blank", "noise", "absent"):
+        print(
+            f"    {k:6s}: found {_pct(absent[k])}, "
+            f"mean confidence {absent[k + '_confidence'].mean():.3f}"
+        )
+    report["absent"] = {k: v.tolist() for k, v in absent.items()}
+
+    s3 = s0 + 30_000
+    depth = depth_probe(est, range(s3, s3 + args.depth_scenes), object_model=obj)
+    print(f"(d) object near and far, {args.depth_scenes} scenes")
+    for z, r in depth.items():
+        print(f"    {z:.2f} m: found {_pct(r['found'])}, ADD(-S) < 0.1 d {_pct(r['success'])}")
+    report["depth"] = {str(z): {k: v.tolist() for k, v in r.items()} for z, r in depth.items()}
+    if args.json:
+        atomic_write_json(args.json, report)
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
