@@ -1,0 +1,159 @@
+"""Real two-view pairs listed in a ``pairs.json`` (LM-O development frames): success, mask, centre.
+
+``../shared/data/lmo/real_dev/000002`` holds real 640 x 480 frames in the BOP format and
+``pairs.json``: ``[{ref, query, T_query_ref (4x4, metres), baseline_m, agree}]``. A pair is
+scored for an object only where the object's own ground-truth motion
+``T_query_obj @ inv(T_ref_obj)`` agrees with ``T_query_ref`` within ``agree_m`` (its README:
+otherwise the annotation, or the object, moved). There are no masks: the mask IoU is against
+the object's full silhouette (its mesh projected at the true pose, occlusion ignored), at
+the estimator's input size, and the centre error is the localised mask's centroid against
+the projection of the object's centre, in pixels at 160 x 120.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import cv2
+import numpy as np
+
+from estimator import bop, metrics
+from estimator.geometry import (
+    invert_transform,
+    project,
+    scale_intrinsics,
+    transform_points,
+)
+from estimator.types import View
+
+__all__ = ["RealPairResult", "evaluate_real_pairs", "silhouette"]
+
+PIXEL_SIZE = (160, 120)
+"""Centre errors are reported at this (W, H)."""
+
+
+class RealPairResult(NamedTuple):
+    """One scored pair.
+
+    Attributes:
+        ref: reference image id.
+        query: query image id.
+        baseline_m: distance between the cameras, metres.
+        found: the estimator's ``found``.
+        error_m: ADD(-S) of the estimate, metres.
+        success: ``error_m < 0.1 * diameter``.
+        mask_iou: IoU of the localised reference mask and the object's silhouette.
+        center_px: localised mask centroid to the projected object centre, pixels at
+            160 x 120 (inf where nothing was localised).
+        depth_m: the object's true depth in the reference view, metres.
+        center_depth_err_m: initial centre's depth minus the true depth, metres.
+    """
+
+    ref: int
+    query: int
+    baseline_m: float
+    found: bool
+    error_m: float
+    success: bool
+    mask_iou: float
+    center_px: float
+    depth_m: float
+    center_depth_err_m: float
+
+
+def silhouette(obj: Any, T_cam_obj: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The object's full silhouette: its mesh's triangles projected at a pose.
+
+    Args:
+        obj: an ``ObjectModel`` (``mesh`` in metres).
+        T_cam_obj: (4, 4) object pose in the camera.
+        K: (3, 3) intrinsics at ``size``.
+        size: (W, H) pixels.
+
+    Returns:
+        (H, W) bool mask.
+    """
+    W, H = size
+    pts = transform_points(np.asarray(T_cam_obj, np.float64), np.asarray(obj.mesh.vertices))
+    uv, z = project(pts, K)
+    faces = np.asarray(obj.mesh.faces)
+    faces = faces[(z[faces] > 1e-3).all(1)]
+    mask = np.zeros((H, W), np.uint8)
+    tri = np.round(uv[faces] * 16).astype(np.int32)  # 4 fractional bits
+    cv2.fillPoly(mask, list(tri), 1, lineType=cv2.LINE_8, shift=4)
+    return mask.astype(bool)
+
+
+def _agrees(
+    m_ref: bop.ViewMeta, m_query: bop.ViewMeta, T_query_ref: np.ndarray, obj: Any, agree_m: float
+) -> bool:
+    T_obj = m_query.T_cam_obj @ invert_transform(m_ref.T_cam_obj)
+    pts = transform_points(m_ref.T_cam_obj, np.asarray(obj.points)[::10])
+    d = transform_points(T_obj, pts) - transform_points(T_query_ref, pts)
+    return float(np.linalg.norm(d, axis=1).max()) < agree_m
+
+
+def evaluate_real_pairs(
+    estimator: Any, scene_dir: str | Path, obj: Any, agree_m: float = 0.01
+) -> list[RealPairResult]:
+    """Score a two-view estimator on the real pairs of one scene folder.
+
+    Args:
+        estimator: a ``TwoViewEstimator`` (``localise`` and the protocol are used).
+        scene_dir: a BOP scene folder with ``pairs.json``.
+        obj: the ``ObjectModel`` (its ``obj_id`` selects the ground truth).
+        agree_m: a pair counts for the object where its own motion agrees within this.
+
+    Returns:
+        One result per pair that counts (in ``pairs.json`` order).
+    """
+    scene_dir = Path(scene_dir)
+    pairs = bop.load_json(scene_dir / "pairs.json")
+    metas = {m.im_id: m for m in bop.read_scene_meta(scene_dir, int(obj.obj_id))}
+    scorer = metrics.PoseScorer.for_object(obj)
+    W, H = estimator.image_size
+    out = []
+    for p in pairs:
+        m_ref, m_q = metas[int(p["ref"])], metas[int(p["query"])]
+        T_qr = np.asarray(p["T_query_ref"], np.float64)
+        if m_ref.T_cam_obj is None or m_q.T_cam_obj is None:
+            continue
+        if not _agrees(m_ref, m_q, T_qr, obj, agree_m):
+            continue
+        ref = bop.load_view(m_ref, load_depth=False)
+        query = bop.load_view(m_q, load_depth=False)
+        ref_v = View(ref.rgb, ref.K, np.eye(4))
+        loc = estimator.localise(ref.rgb, ref.K)
+        h, w = ref.rgb.shape[:2]
+        K_net = scale_intrinsics(ref.K, W / w, H / h)
+        sil = silhouette(obj, m_ref.T_cam_obj, K_net, (W, H))
+        pred = loc.prob > 0.5
+        union = np.logical_or(pred, sil).sum()
+        iou = float(np.logical_and(pred, sil).sum() / union) if union else 0.0
+        c_true = transform_points(m_ref.T_cam_obj, np.asarray(obj.center)[None])
+        uv_true, _ = project(c_true, K_net)
+        scale = np.array([PIXEL_SIZE[0] / W, PIXEL_SIZE[1] / H])
+        center_px = (
+            float(np.linalg.norm((loc.region.centroid - uv_true[0]) * scale))
+            if loc.region is not None
+            else float("inf")
+        )
+        enc = estimator.encode_reference(ref_v)
+        est = estimator.estimate(enc, View(query.rgb, query.K, np.eye(4)), T_qr)
+        err = scorer.error(est.T_ref_obj, m_ref.T_cam_obj)
+        out.append(
+            RealPairResult(
+                int(p["ref"]),
+                int(p["query"]),
+                float(p["baseline_m"]),
+                bool(est.found),
+                float(err),
+                bool(scorer.success(err)),
+                iou,
+                center_px,
+                float(c_true[0, 2]),
+                float(enc.center_ref[2] - c_true[0, 2]),
+            )  # fmt: skip
+        )
+    return out
