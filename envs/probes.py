@@ -30,7 +30,6 @@ from envs.camera import look_at, look_at_pixel
 from envs.scene import SceneConfig, TabletopScene
 from estimator import metrics, roi
 from estimator.geometry import relative_pose, transform_points
-from estimator.imaging import resize_mask
 from estimator.objects import ObjectModel
 from estimator.types import View
 
@@ -74,18 +73,22 @@ def _eye(rng: np.random.Generator, target: np.ndarray, distance: float) -> np.nd
 
 
 def _centroid_at_probe_size(mask: np.ndarray) -> np.ndarray | None:
-    small = resize_mask(mask, PROBE_SIZE)
-    region = roi.mask_region(small)
-    return None if region is None else region.centroid
+    """The true visible mask's centroid, measured at full resolution, in PROBE_SIZE pixels."""
+    region = roi.mask_region(mask)
+    if region is None:
+        return None
+    h, w = mask.shape
+    return (region.centroid + 0.5) * np.array([PROBE_SIZE[0] / w, PROBE_SIZE[1] / h]) - 0.5
 
 
 def _predicted_centroid(estimator: Any, view: View) -> np.ndarray | None:
-    """The localised mask's centroid at :data:`PROBE_SIZE` (None: nothing found)."""
+    """The localised mask's centroid in :data:`PROBE_SIZE` pixels (None: nothing found)."""
     loc = estimator.localise(view.rgb, view.K)
     if loc.region is None:
         return None
     W, H = estimator.image_size
-    return loc.region.centroid * np.array([PROBE_SIZE[0] / W, PROBE_SIZE[1] / H])
+    scale = np.array([PROBE_SIZE[0] / W, PROBE_SIZE[1] / H])
+    return (loc.region.centroid + 0.5) * scale - 0.5  # pixel centres at integers
 
 
 def aim_probe(
@@ -232,12 +235,16 @@ def absent_probe(
             p.scene.reset(int(seed))
             rng = np.random.default_rng([int(seed), 9])
             target = p.scene.target_center_world
+            absent = None
             for _ in range(50):
                 away = target + np.r_[rng.normal(size=2), 0.0]
                 away = target + 0.5 * (away - target) / np.linalg.norm(away - target)
-                absent = p.scene.render(look_at(_eye(rng, away, 0.6), away), with_depth=False)
-                if not absent.visib_fract:
+                view = p.scene.render(look_at(_eye(rng, away, 0.6), away), with_depth=False)
+                if not view.visib_fract:
+                    absent = view
                     break
+            if absent is None:
+                raise RuntimeError(f"seed {seed}: no camera without the target in 50 draws")
             query = p.scene.render(look_at(_eye(rng, target, 0.6), target), with_depth=False)
             images = {
                 "blank": np.full((H, W, 3), rng.integers(0, 256), np.uint8),
@@ -245,7 +252,7 @@ def absent_probe(
                 "absent": absent.rgb,
             }
             for k in kinds:
-                ref = View(images[k], K, absent.T_world_cam)
+                ref = View(images[k], K, absent.T_cam_world)
                 enc = estimator.encode_reference(ref)
                 T_qr = relative_pose(query.T_cam_world, absent.T_cam_world)
                 est = estimator.estimate(enc, query, T_qr, rng=np.random.default_rng(seed))

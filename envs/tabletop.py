@@ -10,8 +10,9 @@ An episode: ``reset`` re-randomises the (compiled once) tabletop scene, samples 
 camera on a cap around the target (``envs.viewpoints.sample_camera``, the datasets' sampler:
 by default looking at the target with jitter), renders the reference view and
 encodes it with the estimator (``PoseEstimator.encode_reference``), whose initial centre is
-estimated *without ground-truth pose* (the network's predicted mask centroid, or for the
-analytic surrogate the rendered visible mask's centroid, unprojected at the prior depth).
+estimated *without ground-truth pose* (the network localises the object on the whole
+image: its mask's centroid at the depth the mask's size gives; the analytic surrogate takes
+the rendered visible mask's centroid at the prior depth).
 Any estimator is used through the one ``PoseEstimator`` protocol, loaded by
 ``estimator.loading.load_estimator``; the env never branches on which one it holds.
 ``step`` moves the query camera to ``reference centre + displacement`` (displacement in

@@ -230,8 +230,8 @@ def query_box(
         spec: the RoI settings.
 
     Returns:
-        (u0, v0, u1, v1), pixels of the full query image, or None when the centre is not in
-        front of the query camera.
+        (u0, v0, u1, v1), pixels of the full query image, or None when any of the three
+        centres is less than 5 cm in front of the query camera.
     """
     r = spec.roi_scale * spec.diameter / 2
     e = spec.depth_rel_err

@@ -166,7 +166,7 @@ class PoseEstimator(Protocol):
         kind: what it is, reported in the env's ``info["estimator_kind"]`` (e.g.
             ``"two-view"``, ``"analytic-surrogate"``, ``"pvnet-monocular"``, ``"late-fusion"``).
         object_model: the object it estimates (``keypoints`` (N, 3), ``diameter``, ...).
-        image_size: (W, H) of the images it works at (others are resized), or None for any.
+        image_size: (W, H) of the images (or crops) it works at, or None for any.
         prior_depth: depth of the initial centre when nothing better is known, metres.
 
     Ground truth: a :class:`View` may carry it (``T_cam_obj``, ``visib_fract``, masks).

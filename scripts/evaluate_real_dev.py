@@ -54,6 +54,7 @@ def main(argv: list[str] | None = None) -> None:
     med = float(np.median(center[found_c])) if found_c.any() else float("nan")
     print(f"  centroid error  : median {med:.1f} px at 160x120 ({found_c.sum()} localised)")
     dz = np.array([r.center_depth_err_m for r in res])
+    dz = dz[np.isfinite(dz)]
     depth = np.array([r.depth_m for r in res])
     print(
         f"  initial depth   : median |error| {100 * np.median(np.abs(dz)):.1f} cm "

@@ -3,9 +3,11 @@
 Both baselines (:class:`~estimator.baselines.monocular.MonocularBaseline`,
 :class:`~estimator.baselines.late_fusion.LateFusionBaseline`) implement the ``PoseEstimator``
 protocol of ``estimator.types`` over a trained ``TwoViewEstimator``: the reference is encoded
-by the estimator's own ``encode_reference`` (its features and its initial centre, the
-predicted mask's centroid at the prior depth), so every method of the evaluation starts from
-the same features. A failure (empty mask, PnP or triangulation failing) gives
+by the estimator's own ``encode_reference`` (the object localised on the whole image, its
+initial centre and the features of the crop around it, ``estimator.roi``), the query by its
+``encode_query`` (the crop where the reference says the object is), so every method of the
+evaluation starts from the same crops and features; the voted 2D keypoints are mapped from
+the crops back to the full images. A failure (empty mask, PnP or triangulation failing) gives
 ``Estimate.not_found`` at the initial centre, never NaN.
 
 Conventions: pixels (u, v) with the origin at the top-left pixel centre; OpenCV camera frame;
@@ -66,7 +68,7 @@ class FeatureBaseline:
 
     @property
     def image_size(self) -> tuple[int, int]:
-        """(W, H) the feature net works at (other images are resized by the estimator)."""
+        """(W, H) of the crops the feature net works at (``estimator.roi``)."""
         return tuple(self.estimator.image_size)
 
     @property
@@ -81,8 +83,9 @@ class FeatureBaseline:
             ref: the reference view (``rgb`` (H, W, 3) uint8 of any size, ``K`` of it).
 
         Returns:
-            The estimator's ``Reference``: ``features`` are its ``ViewFeatures`` at the config
-            size, ``center_ref`` (3,) the predicted mask's centroid at the prior depth.
+            The estimator's ``Reference``: ``features`` is the crop's ``RoiView`` (None when
+            nothing was localised), ``center_ref`` (3,) the initial centre (the localised
+            mask's centroid at the depth its size gives).
         """
         return self.estimator.encode_reference(ref)
 

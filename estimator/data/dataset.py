@@ -95,6 +95,12 @@ class PairDataset(Dataset):
         roi: cut both views around the object as the estimator does (``RoiSpec``), or None
             (resize the whole images).
         roi_jitter: the initial centre's training noise with ``roi`` (None: none).
+
+    Where training cannot cut a pair as inference would, it still returns one (inference
+    would answer ``not_found``): a reference without a visible mask is cut around the true
+    centre, a query whose box is undefined (centre behind the camera) is the whole image.
+    The jitter's depth range (default x0.8-1.25) may exceed ``roi.depth_rel_err``: the
+    object can then sit at the edge of the query crop, as after a bad localisation.
     """
 
     def __init__(

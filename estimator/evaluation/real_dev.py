@@ -47,7 +47,8 @@ class RealPairResult(NamedTuple):
         center_px: localised mask centroid to the projected object centre, pixels at
             160 x 120 (inf where nothing was localised).
         depth_m: the object's true depth in the reference view, metres.
-        center_depth_err_m: initial centre's depth minus the true depth, metres.
+        center_depth_err_m: initial centre's depth minus the true depth, metres (NaN where
+            nothing was localised).
     """
 
     ref: int
@@ -81,7 +82,8 @@ def silhouette(obj: Any, T_cam_obj: np.ndarray, K: np.ndarray, size: tuple[int, 
     faces = faces[(z[faces] > 1e-3).all(1)]
     mask = np.zeros((H, W), np.uint8)
     tri = np.round(uv[faces] * 16).astype(np.int32)  # 4 fractional bits
-    cv2.fillPoly(mask, list(tri), 1, lineType=cv2.LINE_8, shift=4)
+    for t in tri:  # one by one: fillPoly's even-odd rule would cancel overlapping faces
+        cv2.fillConvexPoly(mask, t, 1, lineType=cv2.LINE_8, shift=4)
     return mask.astype(bool)
 
 

@@ -112,7 +112,7 @@ class TwoViewEstimator(nn.Module):
 
     @property
     def prior_depth(self) -> float:
-        """Depth of the initial centre (mask centroid unprojected at it), metres."""
+        """Depth of the initial centre when nothing is localised (a placeholder), metres."""
         return float(self.config.prior_depth)
 
     @property

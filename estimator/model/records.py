@@ -182,7 +182,7 @@ class LossTerms(NamedTuple):
 
     Attributes:
         total: beta1 * pose + beta2 * keypoint + beta3 * kl (both levels)
-            + seg_weight * seg + vertex_weight * vertex.
+            + seg_weight * (seg + seg_loc) + vertex_weight * vertex.
         pose_coarse, keypoint_coarse, kl_coarse: the coarse level's unweighted terms.
         pose_fine, keypoint_fine, kl_fine: the fine level's (0 without the fine level).
         seg: BCE of the segmentation logits, mean over both crops.

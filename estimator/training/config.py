@@ -73,8 +73,8 @@ class TrainConfig:
     grad_clip: float = 5.0
     """Gradient norm clipping (L2 over all parameters); 0 disables it."""
     center_jitter_m: float = 0.03
-    """Std (metres, per axis) of the jitter added to the training initial centre (the ground-truth
-    mask centroid unprojected at ``prior_depth``, as at test time with a perfect mask)."""
+    """Without ``roi``: std (metres, per axis) of the jitter added to the training initial
+    centre (the ground-truth mask centroid at ``prior_depth``); unused with ``roi``."""
     roi: bool = True
     """Train on crops around the object (``estimator.roi``, as the estimator runs); False:
     whole images resized (the first round's data path, kept for old configs)."""

@@ -37,7 +37,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from estimator.data import PairDataset
 from estimator.io import atomic_write_text, ensure_writable_dir
-from estimator.model import EstimatorConfig
+from estimator.model import EstimatorConfig, TwoViewEstimator
 from estimator.objects import ObjectModel
 from estimator.roi import RoiJitter
 from estimator.training.checkpoints import (
@@ -172,7 +172,9 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     base = EstimatorConfig.preset(cfg.preset, **dict(cfg.estimator))
     factor = None
     if cfg.roi and "size_depth_factor" not in cfg.estimator:  # calibrated on the training data
-        sized = PairDataset(train_scenes, cfg.obj_id, (base.image_width, base.image_height))
+        sized = PairDataset(
+            train_scenes, cfg.obj_id, (base.image_width, base.image_height), skip_bad=cfg.skip_bad
+        )
         factor = sized.size_depth_factor(float(obj.diameter))
     model = build_estimator(cfg, obj, probe.mean_object_depth, factor).to(device)
     model.set_precision(cfg.precision)  # convolutions in bf16 where supported (autocast)
@@ -310,8 +312,8 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
         if bar is not None:
             bar.close()
         export = model
-        if best_path.exists():
-            export = build_estimator(cfg, obj, est_cfg.prior_depth)
+        if best_path.exists():  # the run's config: its calibrated prior depth and size factor
+            export = TwoViewEstimator(est_cfg, obj)
             export.load_state_dict(load_checkpoint(best_path)["model"])
         export.save(out / "estimator.pt")
         writer.flush()
