@@ -80,12 +80,12 @@ class KeypointHead(nn.Module):
         return logits.reshape(B, N, -1).log_softmax(-1).view_as(logits)  # (B, N, D, H, W)
 
 
-def gaussian_heatmap(cells_ref: Tensor, keypoints_ref: Tensor, sigma: float) -> Tensor:
-    """Target distributions: an isotropic Gaussian around each keypoint, normalised over cells.
+def gaussian_log_heatmap(cells_ref: Tensor, keypoints_ref: Tensor, sigma: float) -> Tensor:
+    """Log of the target distributions: an isotropic Gaussian around each keypoint.
 
-    Computed as a softmax of ``-|c - k|^2 / (2 sigma^2)`` over the cells, so it sums to one
-    and is finite even when the keypoint lies far outside the grid (the mass then sits on
-    the cells nearest to it).
+    A log-softmax of ``-|c - k|^2 / (2 sigma^2)`` over the cells: finite everywhere (about
+    -5136 at the far corner of a 60^3 grid of 1 cm cells with sigma = 1 cm) even where the
+    probability underflows to zero, so either direction of the KL can be computed from it.
 
     Args:
         cells_ref: (B, D, H, W, 3) cell centres, reference camera frame, metres.
@@ -93,7 +93,7 @@ def gaussian_heatmap(cells_ref: Tensor, keypoints_ref: Tensor, sigma: float) -> 
         sigma: standard deviation, metres.
 
     Returns:
-        probs: (B, N, D, H, W), each (b, n) summing to one.
+        log_probs: (B, N, D, H, W), each (b, n) a normalised log-distribution.
     """
     if cells_ref.ndim != 5 or cells_ref.shape[-1] != 3:
         raise ValueError(f"cells_ref: expected (B, D, H, W, 3), got {tuple(cells_ref.shape)}")
@@ -104,37 +104,76 @@ def gaussian_heatmap(cells_ref: Tensor, keypoints_ref: Tensor, sigma: float) -> 
         raise ValueError(f"sigma: expected a positive length in metres, got {sigma}")
     cells = cells_ref.reshape(B, 1, -1, 3)  # (B, 1, P, 3)
     d2 = (cells - keypoints_ref[:, :, None, :]).square().sum(-1)  # (B, N, P)
-    probs = torch.softmax(-d2 / (2.0 * sigma**2), dim=-1)  # (B, N, P)
-    return probs.view(B, -1, D, H, W)  # (B, N, D, H, W)
+    log_probs = torch.log_softmax(-d2 / (2.0 * sigma**2), dim=-1)  # (B, N, P)
+    return log_probs.view(B, -1, D, H, W)  # (B, N, D, H, W)
 
 
-def kl_loss(log_probs: Tensor, target_probs: Tensor) -> Tensor:
-    """KL divergence between the target heatmaps and the predicted distributions.
+def gaussian_heatmap(cells_ref: Tensor, keypoints_ref: Tensor, sigma: float) -> Tensor:
+    """Target distributions: an isotropic Gaussian around each keypoint, normalised over cells.
 
-    Direction: this is ``D_KL(Q^k || Q^v) = sum_j Q^k_j (log Q^k_j - log Q^v_j)`` (target
-    first, the ``F.kl_div`` convention), the cross-entropy to the target minus its entropy.
-    The paper writes ``D_KL(Q^v || Q^k)``; that direction needs ``log Q^k``, which is ``-inf``
-    wherever the Gaussian target underflows, and it is mode-seeking, so it can ignore part of
-    the target. The forward direction is finite for any prediction with ``log Q^v > -inf`` and
-    is zero exactly when the two distributions agree.
+    ``exp`` of :func:`gaussian_log_heatmap`: sums to one and is finite even when the keypoint
+    lies far outside the grid (the mass then sits on the cells nearest to it).
+
+    Args:
+        cells_ref: (B, D, H, W, 3) cell centres, reference camera frame, metres.
+        keypoints_ref: (B, N, 3) true keypoints, reference camera frame, metres.
+        sigma: standard deviation, metres.
+
+    Returns:
+        probs: (B, N, D, H, W), each (b, n) summing to one.
+    """
+    return gaussian_log_heatmap(cells_ref, keypoints_ref, sigma).exp()
+
+
+KL_DIRECTIONS = ("target_first", "paper")
+"""``kl_loss`` directions: ``D_KL(Q^k || Q^v)`` (target first), the paper's ``D_KL(Q^v || Q^k)``."""
+
+
+def kl_loss(
+    log_probs: Tensor,
+    target_log_probs: Tensor,
+    direction: str = "target_first",
+    keypoint_reduction: str = "mean",
+) -> Tensor:
+    """KL divergence between the predicted distributions ``Q^v`` and the targets ``Q^k``.
+
+    ``direction="paper"`` is the paper's ``D_KL(Q^v || Q^k) = sum_j Q^v_j (log Q^v_j - log
+    Q^k_j)`` (the prediction first: mode-seeking); ``"target_first"`` is ``D_KL(Q^k || Q^v)``
+    (``F.kl_div``'s convention: the cross-entropy to the target minus its entropy). Both are
+    finite with log-softmax inputs (:func:`gaussian_log_heatmap`).
 
     Args:
         log_probs: (B, N, D, H, W) predicted log-probabilities (normalised over cells).
-        target_probs: (B, N, D, H, W) target probabilities (normalised over cells).
+        target_log_probs: (B, N, D, H, W) target log-probabilities (normalised over cells).
+        direction: one of :data:`KL_DIRECTIONS`.
+        keypoint_reduction: ``"mean"`` or ``"sum"`` (the paper) over the N keypoints.
 
     Returns:
-        Scalar: the KL summed over cells, averaged over batch and keypoints (nats).
+        Scalar: the KL summed over cells, reduced over keypoints, averaged over the batch (nats).
+
+    Example:
+        >>> lp = torch.tensor([0.25, 0.75]).log().view(1, 1, 1, 1, 2)
+        >>> lt = torch.tensor([0.5, 0.5]).log().view(1, 1, 1, 1, 2)
+        >>> round(kl_loss(lp, lt, "paper").item(), 4), round(kl_loss(lp, lt).item(), 4)
+        (0.1308, 0.1438)
     """
-    if log_probs.shape != target_probs.shape or log_probs.ndim != 5:
+    if log_probs.shape != target_log_probs.shape or log_probs.ndim != 5:
         raise ValueError(
-            "log_probs, target_probs: expected the same (B, N, D, H, W) shape, got "
-            f"{tuple(log_probs.shape)} and {tuple(target_probs.shape)}"
+            "log_probs, target_log_probs: expected the same (B, N, D, H, W) shape, got "
+            f"{tuple(log_probs.shape)} and {tuple(target_log_probs.shape)}"
+        )
+    if direction not in KL_DIRECTIONS:
+        raise ValueError(f"direction: expected one of {KL_DIRECTIONS}, got {direction!r}")
+    if keypoint_reduction not in ("mean", "sum"):
+        raise ValueError(
+            f"keypoint_reduction: expected 'mean' or 'sum', got {keypoint_reduction!r}"
         )
     B, N = log_probs.shape[:2]
-    kl = F.kl_div(
-        log_probs.reshape(B, N, -1), target_probs.reshape(B, N, -1), reduction="none"
-    )  # (B, N, P)
-    return kl.sum(-1).mean()
+    lp, lt = log_probs.reshape(B, N, -1), target_log_probs.reshape(B, N, -1)  # (B, N, P)
+    first, second = (lp, lt) if direction == "paper" else (lt, lp)
+    kl = (first.exp() * (first - second)).sum(-1)  # (B, N)
+    per_pair = kl.sum(-1) if keypoint_reduction == "sum" else kl.mean(-1)  # (B,)
+    return per_pair.mean()
 
 
 def soft_argmax(log_probs: Tensor, cells_ref: Tensor) -> SoftArgmax:

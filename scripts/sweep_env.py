@@ -27,6 +27,31 @@ DIRECTIONS = {
 """Reference-camera axes (x right, y down, z forward)."""
 
 
+def _plot(path: str, names: list[str], lengths: np.ndarray, succ: np.ndarray) -> None:
+    """Success vs move length per direction, 95 % intervals over episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from estimator.io import atomic_write
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for d, n in enumerate(names):
+        ivs = [bootstrap_mean(succ[:, d, k].astype(float)) for k in range(len(lengths))]
+        mean = np.array([iv.value for iv in ivs])
+        err = np.array([[iv.value - iv.low for iv in ivs], [iv.high - iv.value for iv in ivs]])
+        ax.errorbar(100 * lengths, 100 * mean, yerr=100 * err, marker="o", capsize=2, label=n)
+    ax.set_xlabel("move length (cm), query fixating the estimated centre")
+    ax.set_ylabel("ADD(-S) < 0.1 d (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(ncol=3, fontsize=8)
+    fig.tight_layout()
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--estimator", required=True, help="exported estimator or checkpoint")
@@ -37,6 +62,7 @@ def main(argv: list[str] | None = None) -> None:
         "--lengths", type=float, nargs="+", default=[0.025, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3]
     )
     p.add_argument("--json", default=None, help="also write the tables here")
+    p.add_argument("--plot", default=None, help="also draw success vs move length here (PNG)")
     a = p.parse_args(argv)
 
     lengths = np.asarray(a.lengths, np.float64)
@@ -71,6 +97,8 @@ def main(argv: list[str] | None = None) -> None:
     print("median ADD(-S) / cm: " + ", ".join(
         f"{n} {100 * np.median(add[:, d, -1]):.1f}" for d, n in enumerate(names)
     ) + f" (at {100 * lengths[-1]:.0f} cm)")  # fmt: skip
+    if a.plot:
+        _plot(a.plot, names, lengths, succ)
     if a.json:
         atomic_write_json(
             a.json,

@@ -79,6 +79,12 @@ class EstimatorConfig:
     """Weight of the smooth-L1 keypoint loss (per level; keypoints in metres)."""
     beta3: float = 1.0
     """Weight of the KL heatmap loss (per level)."""
+    kl_direction: str = "target_first"
+    """KL heatmap loss: "target_first" ``D_KL(Q^k || Q^v)`` or "paper" ``D_KL(Q^v || Q^k)``
+    (``keypoints.kl_loss``); the shipped models were trained with "target_first" (the
+    ablation of issue 19 decides)."""
+    kl_keypoint_reduction: str = "mean"
+    """The KL over the N keypoints: "mean" (shipped models) or "sum" (the paper)."""
     alpha: float = 0.1
     """Weight of the rotation term ``|R_hat R^T - I|_F`` inside the pose loss."""
     keypoint_l1_beta: float = 0.01
@@ -115,6 +121,15 @@ class EstimatorConfig:
             raise ValueError(
                 "fine_shape, fine_spacing: expected exactly one to be None, got "
                 f"{self.fine_shape}, {self.fine_spacing}"
+            )
+        if self.kl_direction not in ("target_first", "paper"):
+            raise ValueError(
+                f"kl_direction: expected 'target_first' or 'paper', got {self.kl_direction!r}"
+            )
+        if self.kl_keypoint_reduction not in ("mean", "sum"):
+            raise ValueError(
+                "kl_keypoint_reduction: expected 'mean' or 'sum', got "
+                f"{self.kl_keypoint_reduction!r}"
             )
         if self.solver not in ("soft_ransac", "svd"):
             raise ValueError(f"solver: expected 'soft_ransac' or 'svd', got {self.solver!r}")

@@ -68,14 +68,17 @@ def level_loss(
         sigma_cells: std of the target heatmaps, in the level's cells.
         keypoints_obj: (N, 3) object keypoints, object frame, metres.
         symmetries: (S, 4, 4) the object's symmetry transforms.
-        config: ``alpha`` and ``keypoint_l1_beta`` are used.
+        config: ``alpha``, ``keypoint_l1_beta``, ``kl_direction`` and
+            ``kl_keypoint_reduction`` are used.
 
     Returns:
         (pose, keypoint, kl) scalars.
     """
     kp_gt = keypoint_targets(T_gt, level.keypoints, keypoints_obj, symmetries)  # (B, N, 3)
-    target = keypoints.gaussian_heatmap(level.cells, kp_gt, sigma_cells * level.spacing)
-    kl = keypoints.kl_loss(level.log_probs, target)
+    target = keypoints.gaussian_log_heatmap(level.cells, kp_gt, sigma_cells * level.spacing)
+    kl = keypoints.kl_loss(
+        level.log_probs, target, config.kl_direction, config.kl_keypoint_reduction
+    )
     kpt = keypoints.keypoint_loss(level.keypoints, kp_gt, config.keypoint_l1_beta)
     pose = solver.pose_loss(level.solver.T_ref_obj, T_gt, config.alpha, symmetries).mean()
     return pose, kpt, kl

@@ -19,6 +19,7 @@ from torch.utils.data import DataLoader, RandomSampler
 
 from estimator.data import PairDataset
 from estimator.model import TwoViewEstimator
+from estimator.roi import RoiJitter
 from estimator.training.step import train_step
 
 __all__ = ["Throughput", "train_throughput"]
@@ -65,7 +66,7 @@ def train_throughput(
         steps: timed steps.
         warmup: untimed steps first (allocator, oneDNN primitive caches, loader start-up).
         num_workers: data-loader processes (0: load in the training process).
-        center_jitter_m: the initial centre's jitter, as in training.
+        center_jitter_m: unused with the RoI pairs (kept for the signature of ``train_step``).
         grad_clip: the gradient-norm limit, as in training.
 
     Returns:
@@ -78,7 +79,10 @@ def train_throughput(
         )
     cfg = model.config
     size = (cfg.image_width, cfg.image_height)
-    ds = PairDataset([str(d) for d in data], obj_id, size, augment=True)
+    ds = PairDataset(  # cut as the training loop cuts its pairs (estimator.roi)
+        [str(d) for d in data], obj_id, size, augment=True, roi=model.roi_spec,
+        roi_jitter=RoiJitter(),
+    )  # fmt: skip
     if len(ds) == 0:
         raise ValueError(f"data: no pairs of obj_id {obj_id} in {list(map(str, data))}")
     sampler = RandomSampler(ds, replacement=True, num_samples=(steps + warmup) * batch_size)

@@ -7,8 +7,10 @@ import torch
 from torch import nn
 
 from estimator.keypoints import (
+    KL_DIRECTIONS,
     KeypointHead,
     gaussian_heatmap,
+    gaussian_log_heatmap,
     keypoint_loss,
     kl_loss,
     soft_argmax,
@@ -69,16 +71,39 @@ def test_gaussian_heatmap_outside_grid_is_finite_and_normalised():
 def test_kl_zero_for_identical_positive_otherwise_and_hand_value():
     cells = make_grid(torch.zeros(2, 3), (5, 5, 5), 0.01)
     kp = torch.tensor([[[0.0, 0.0, 0.0]], [[0.01, 0.0, -0.01]]])
-    q = gaussian_heatmap(cells, kp, 0.01)
-    assert kl_loss(q.log(), q).item() == pytest.approx(0.0, abs=1e-6)
-    p = gaussian_heatmap(cells, kp + 0.01, 0.01)
-    assert kl_loss(p.log(), q).item() > 1e-2
-    # hand value on two cells: target (1/2, 1/2), prediction (1/4, 3/4)
-    target = torch.zeros(1, 1, 1, 1, 2, dtype=F64)
-    target[..., 0], target[..., 1] = 0.5, 0.5
+    q = gaussian_log_heatmap(cells, kp, 0.01)
+    p = gaussian_log_heatmap(cells, kp + 0.01, 0.01)
+    for direction in KL_DIRECTIONS:
+        assert kl_loss(q, q, direction).item() == pytest.approx(0.0, abs=1e-6)
+        assert kl_loss(p, q, direction).item() > 1e-2
+    # hand values on two cells: target Q^k = (1/2, 1/2), prediction Q^v = (1/4, 3/4)
+    target = torch.tensor([0.5, 0.5], dtype=F64).log().view(1, 1, 1, 1, 2)
     pred = torch.tensor([0.25, 0.75], dtype=F64).log().view(1, 1, 1, 1, 2)
-    expected = 0.5 * math.log(0.5 / 0.25) + 0.5 * math.log(0.5 / 0.75)
-    assert kl_loss(pred, target).item() == pytest.approx(expected, abs=1e-12)
+    target_first = 0.5 * math.log(0.5 / 0.25) + 0.5 * math.log(0.5 / 0.75)  # D(Q^k || Q^v)
+    paper = 0.25 * math.log(0.25 / 0.5) + 0.75 * math.log(0.75 / 0.5)  # D(Q^v || Q^k)
+    assert kl_loss(pred, target).item() == pytest.approx(target_first, abs=1e-12)
+    assert kl_loss(pred, target, "paper").item() == pytest.approx(paper, abs=1e-12)
+    # the paper sums over keypoints: two keypoints (the same pair twice) give twice the mean
+    two_p, two_t = pred.expand(1, 2, 1, 1, 2), target.expand(1, 2, 1, 1, 2)
+    assert kl_loss(two_p, two_t, "paper", "sum").item() == pytest.approx(2 * paper, abs=1e-12)
+    assert kl_loss(two_p, two_t, "paper", "mean").item() == pytest.approx(paper, abs=1e-12)
+
+
+def test_paper_kl_is_finite_where_the_target_underflows():
+    """The paper's direction needs log Q^k everywhere: the log-softmax target has it."""
+    cells = make_grid(torch.zeros(1, 3), (20, 20, 20), 0.01)
+    kp = torch.tensor([[[0.09, 0.09, 0.09]]])  # at a corner: the far corner underflows
+    log_t = gaussian_log_heatmap(cells, kp, 0.01)
+    assert (log_t.exp() == 0).any() and torch.isfinite(log_t).all()
+    lp = torch.randn(1, 1, 20, 20, 20).flatten(2).log_softmax(-1).view(1, 1, 20, 20, 20)
+    lp.requires_grad_()
+    loss = kl_loss(lp, log_t, "paper")
+    loss.backward()
+    assert torch.isfinite(loss) and torch.isfinite(lp.grad).all()
+    with pytest.raises(ValueError, match="direction"):
+        kl_loss(lp, log_t, "reverse")
+    with pytest.raises(ValueError, match="keypoint_reduction"):
+        kl_loss(lp, log_t, "paper", "max")
 
 
 def test_soft_argmax_gradcheck_float64():
