@@ -5,6 +5,9 @@ Prints ADD(-S) < k d accuracy (%) of every method on every ``dataset/split`` as
 
 Usage:
     python scripts/accuracy_intervals.py results/estimator/results.json
+    python scripts/accuracy_intervals.py results/estimator/results.json --by-depth 0.3 0.6 0.9 1.3
+
+``--by-depth`` splits each row by the object's true depth in the reference view (metres).
 """
 
 from __future__ import annotations
@@ -20,8 +23,19 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("results", help="results.json of scripts/evaluate_estimator.py")
     p.add_argument("--n-boot", type=int, default=2000)
+    p.add_argument("--by-depth", type=float, nargs="+", default=None, help="depth bin edges, m")
     args = p.parse_args()
     rows = load_per_pair(args.results)
+    if args.by_depth:
+        edges = args.by_depth
+        if any("depth_m" not in r for r in rows):
+            raise SystemExit("--by-depth: results.json has no depth_m (re-run the evaluation)")
+        binned = []
+        for r in rows:
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                if lo <= r["depth_m"] < hi:
+                    binned.append({**r, "split": f"{r['split']} {lo:.2f}-{hi:.2f} m"})
+        rows = binned
     present = [m for m in METHODS if any(r["method"] == m for r in rows)]
     splits = sorted({(r.get("dataset", ""), r["split"], r["obj_name"]) for r in rows})
     print("| split | object | pairs | " + " | ".join(present) + " |")

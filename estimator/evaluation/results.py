@@ -39,6 +39,7 @@ class PairResult(NamedTuple):
         confidence: the method's confidence in [0, 1].
         T_ref_obj: (4, 4) estimated pose as nested lists (``Estimate.not_found``'s placeholder if
             not found).
+        depth_m: the object centre's true depth in the reference camera, metres.
     """
 
     dataset: str
@@ -58,6 +59,7 @@ class PairResult(NamedTuple):
     found: bool
     confidence: float
     T_ref_obj: list
+    depth_m: float = float("nan")
 
 
 def bop_method_name(method: str) -> str:

@@ -160,6 +160,7 @@ def evaluate_split(
                     bool(est.found),
                     float(est.confidence),
                     np.asarray(est.T_ref_obj, np.float64).tolist(),
+                    float((T_gt[:3, :3] @ np.asarray(obj.center) + T_gt[:3, 3])[2]),
                 )
             )
     pairs = dataclasses.replace(pairs, num_skipped=pairs.num_skipped + n_bad)
