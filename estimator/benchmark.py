@@ -247,6 +247,8 @@ class PredictBench(NamedTuple):
         heads_flops: useful FLOPs of the 3D keypoint heads.
         heads_flops_executed: FLOPs the 3D heads executed (a duplicated batch counts twice).
         volumes: the coarse [and fine] volumes, for :func:`heads_time`.
+        found: whether ``predict`` found the object (False: the time covers the
+            localisation only, which stops there).
     """
 
     predict_s: float
@@ -254,6 +256,7 @@ class PredictBench(NamedTuple):
     heads_flops: int
     heads_flops_executed: int
     volumes: list[torch.Tensor]
+    found: bool = True
 
 
 def bench_predict(
@@ -278,9 +281,10 @@ def bench_predict(
         warmup=warmup,
         clock=clock,
     )
+    found = bool(model.predict(pair.ref, pair.query, pair.K, pair.T_query_ref).found)
     vols = head_volumes(model, pair)
     total, heads, useful = _flops_of(model, pair, vols)
-    return PredictBench(t_pred, total - heads + useful, useful, heads, vols)
+    return PredictBench(t_pred, total - heads + useful, useful, heads, vols, found)
 
 
 def baseline_latencies(

@@ -51,6 +51,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: all)")
     parser.add_argument("--checkpoint", default=None, help="bench a saved fast model instead")
     parser.add_argument(
+        "--pair-data", default="data/mug-wild/test", help="BOP split whose first pair the "
+        "--checkpoint model is timed on"
+    )  # fmt: skip
+    parser.add_argument(
         "--profile",
         action="store_true",
         help="also print torch.profiler's top operators of a fast training step and predict",
@@ -75,7 +79,13 @@ def main() -> None:
         base = load_estimator(args.checkpoint) if args.checkpoint else None
         if base is None or base.config.image_width != EstimatorConfig.preset(preset).image_width:
             base = eb.make_model(preset)  # --checkpoint is the fast preset's
-        pair = eb.random_inputs(base.config, rng)
+        # a trained model finds nothing in random images (and stops after the localisation):
+        # time it on a rendered pair; the untrained models find a forced whole-image mask
+        pair = (
+            eb.bench_pair(args.pair_data, base.config, rng)
+            if args.checkpoint and base is not None and preset == "fast"
+            else eb.random_inputs(base.config, rng)
+        )
         reps = args.paper_reps if preset == "paper" else args.reps
         for p in precisions:
             model = base.set_precision(p)
@@ -88,7 +98,8 @@ def main() -> None:
                 f"{b.predict_s * 1e3:>10.1f} {b.flops / 1e9:>7.2f} "
                 f"{b.flops / b.predict_s / 1e9:>8.1f}"
                 f" {t_heads * 1e3:>6.1f} {g3d:>10.1f} {100 * g3d / ref_peak:>12.0f}%"
-                f" {100 * g3d / peak['fp32']:>12.0f}%",
+                f" {100 * g3d / peak['fp32']:>12.0f}%"
+                + ("" if b.found else "  (NOT FOUND: localisation only)"),
                 flush=True,
             )
     print(
