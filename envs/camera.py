@@ -231,9 +231,36 @@ def sample_view_on_cap(
     a_lo, a_hi = _range("azimuth_deg", azimuth_deg)
     if not (np.isfinite(jitter_m) and jitter_m >= 0.0):
         raise ValueError(f"jitter_m: expected a non-negative number of metres, got {jitter_m}")
-    d = rng.uniform(d_lo, d_hi)
-    e = math.radians(rng.uniform(e_lo, e_hi))
-    a = math.radians(rng.uniform(a_lo, a_hi))
+    eye = point_on_cap(rng, target_w, (d_lo, d_hi), (e_lo, e_hi), (a_lo, a_hi))
     offset = rng.uniform(-jitter_m, jitter_m, size=3) if jitter_m > 0 else np.zeros(3)
+    return look_at(eye, target_w + offset)
+
+
+def point_on_cap(
+    rng: np.random.Generator,
+    target: np.ndarray,
+    distance: tuple[float, float],
+    elevation_deg: tuple[float, float],
+    azimuth_deg: tuple[float, float],
+) -> np.ndarray:
+    """A camera centre ``target + d (cos e cos a, cos e sin a, sin e)`` on a spherical cap.
+
+    ``d``, ``e`` (above the world x-y plane) and ``a`` (about world +z from +x) are drawn
+    uniform in their (low, high) ranges, in that order; the ranges are the caller's, checked
+    there (:func:`sample_view_on_cap`, ``envs.viewpoints.ViewpointConfig``).
+
+    Args:
+        rng: the random generator.
+        target: (3,) cap centre, world frame, metres.
+        distance: (low, high) metres.
+        elevation_deg: (low, high) degrees.
+        azimuth_deg: (low, high) degrees.
+
+    Returns:
+        (3,) camera centre, world frame, metres.
+    """
+    d = rng.uniform(*distance)
+    e = math.radians(rng.uniform(*elevation_deg))
+    a = math.radians(rng.uniform(*azimuth_deg))
     direction = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
-    return look_at(target_w + d * direction, target_w + offset)
+    return target + d * direction

@@ -21,7 +21,8 @@ a few scenes. Ground truth is read only to score. Metres, OpenCV camera frames.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -53,15 +54,22 @@ class ProbeScene(NamedTuple):
     scorer: metrics.PoseScorer
 
 
-def _open(estimator: Any, scene_config: SceneConfig | None, object_model: Any) -> ProbeScene:
+@contextmanager
+def _open(
+    estimator: Any, scene_config: SceneConfig | None, object_model: Any
+) -> Iterator[ProbeScene]:
+    """The probe's scene (closed on exit), the estimator and a scorer for the object."""
     obj = estimator.object_model if object_model is None else object_model
     if not isinstance(obj, ObjectModel):
         raise ValueError(
             f"object_model: the estimator keeps a {type(obj).__name__}, not a renderable "
             "ObjectModel; pass object_model (e.g. envs.objects.resolve_object('mug'))"
         )
-    cfg = scene_config or SceneConfig(width=320, height=240)
-    return ProbeScene(TabletopScene(obj, cfg), estimator, metrics.PoseScorer.for_object(obj))
+    scene = TabletopScene(obj, scene_config or SceneConfig(width=320, height=240))
+    try:
+        yield ProbeScene(scene, estimator, metrics.PoseScorer.for_object(obj))
+    finally:
+        scene.close()
 
 
 def _eye(rng: np.random.Generator, target: np.ndarray, distance: float) -> np.ndarray:
@@ -116,9 +124,8 @@ def aim_probe(
         offset -> (len(seeds),) centroid errors at 160 x 120 (inf where nothing was found or
         the target is hidden).
     """
-    p = _open(estimator, scene_config, object_model)
     out = {float(o): np.full(len(seeds), np.inf) for o in offsets}
-    try:
+    with _open(estimator, scene_config, object_model) as p:
         K, (W, H) = p.scene.K, (p.scene.config.width, p.scene.config.height)
         for i, seed in enumerate(seeds):
             p.scene.reset(int(seed))
@@ -133,8 +140,6 @@ def aim_probe(
                 pred = _predicted_centroid(estimator, view)
                 if true is not None and pred is not None:
                     out[float(o)][i] = float(np.linalg.norm(pred - true))
-    finally:
-        p.scene.close()
     return out
 
 
@@ -176,9 +181,8 @@ def fixation_probe(
     Returns:
         ``{"true": (S,) bool success, "off": (S,) bool success}``.
     """
-    p = _open(estimator, scene_config, object_model)
     ok = {"true": np.zeros(len(seeds), bool), "off": np.zeros(len(seeds), bool)}
-    try:
+    with _open(estimator, scene_config, object_model) as p:
         for i, seed in enumerate(seeds):
             p.scene.reset(int(seed))
             rng = np.random.default_rng([int(seed), 8])
@@ -196,8 +200,6 @@ def fixation_probe(
                 est = estimator.estimate(enc, query, T_qr, rng=np.random.default_rng(seed))
                 err = p.scorer.error(est.T_ref_obj, ref.T_cam_obj)
                 ok[key][i] = bool(p.scorer.success(err))
-    finally:
-        p.scene.close()
     return ok
 
 
@@ -223,13 +225,12 @@ def absent_probe(
         ``{kind: (S,) bool found}`` and ``{kind + "_confidence": (S,) float}`` for the kinds
         "blank", "noise", "absent".
     """
-    p = _open(estimator, scene_config, object_model)
     kinds = ("blank", "noise", "absent")
     out: dict[str, np.ndarray] = {}
     for k in kinds:
         out[k] = np.zeros(len(seeds), bool)
         out[k + "_confidence"] = np.zeros(len(seeds))
-    try:
+    with _open(estimator, scene_config, object_model) as p:
         K, (W, H) = p.scene.K, (p.scene.config.width, p.scene.config.height)
         for i, seed in enumerate(seeds):
             p.scene.reset(int(seed))
@@ -258,8 +259,6 @@ def absent_probe(
                 est = estimator.estimate(enc, query, T_qr, rng=np.random.default_rng(seed))
                 out[k][i] = bool(est.found)
                 out[k + "_confidence"][i] = float(est.confidence)
-    finally:
-        p.scene.close()
     return out
 
 
@@ -288,7 +287,6 @@ def depth_probe(
     Returns:
         depth -> ``{"found": (S,) bool, "success": (S,) bool, "error": (S,) metres}``.
     """
-    p = _open(estimator, scene_config, object_model)
     out = {
         float(z): {
             "found": np.zeros(len(seeds), bool),
@@ -297,7 +295,7 @@ def depth_probe(
         }
         for z in depths
     }
-    try:
+    with _open(estimator, scene_config, object_model) as p:
         for i, seed in enumerate(seeds):
             p.scene.reset(int(seed))
             for z in depths:
@@ -316,6 +314,4 @@ def depth_probe(
                     bool(p.scorer.success(err)),
                     float(err),
                 )
-    finally:
-        p.scene.close()
     return out

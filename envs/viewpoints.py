@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.camera import look_at, look_at_pixel
+from envs.camera import look_at, look_at_pixel, point_on_cap
 from estimator.geometry import transform_points
 
 __all__ = [
@@ -188,10 +188,7 @@ def sample_camera(
         T_world_cam: (4, 4) camera pose (OpenCV camera frame).
     """
     target = np.asarray(target, dtype=np.float64)
-    d = rng.uniform(*cfg.distance_m)
-    e = math.radians(rng.uniform(*cfg.elevation_deg))
-    a = math.radians(rng.uniform(*cfg.azimuth_deg))
-    eye = target + d * np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+    eye = point_on_cap(rng, target, cfg.distance_m, cfg.elevation_deg, cfg.azimuth_deg)
     return _aim(rng, eye, target, K, image_size, cfg)
 
 

@@ -187,19 +187,23 @@ class PairDataset(Dataset):
             raise ValueError("dataset: no reference view with a visible mask")
         return float(np.median(ratios))
 
+    @staticmethod
+    def _mask(view: View) -> np.ndarray:
+        """(h, w) bool visible mask of the target (zeros where the view has none)."""
+        if view.mask_visib is not None:
+            return view.mask_visib
+        return np.zeros(view.rgb.shape[:2], bool)
+
     def _resize(self, view: View) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        h, w = view.rgb.shape[:2]
-        mask = view.mask_visib if view.mask_visib is not None else np.zeros((h, w), bool)
         rgb, K = resize_with_K(view.rgb, view.K, self.image_size)
-        return rgb, resize_mask(mask, self.image_size), K
+        return rgb, resize_mask(self._mask(view), self.image_size), K
 
     def _crop(self, view: View, box: tuple | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        h, w = view.rgb.shape[:2]
         if box is None:  # the centre is behind the camera: the whole image, at the crop aspect
+            h, w = view.rgb.shape[:2]
             box = roi_lib.whole_image_box(w, h, self.roi.aspect)
-        mask = view.mask_visib if view.mask_visib is not None else np.zeros((h, w), bool)
         rgb, K = crop_with_K(view.rgb, view.K, box, self.image_size)
-        return rgb, roi_lib.crop_mask(mask, view.K, box, self.image_size), K
+        return rgb, roi_lib.crop_mask(self._mask(view), view.K, box, self.image_size), K
 
     def _roi_center(self, p: MetaPair, mask_loc: np.ndarray, K_loc: np.ndarray) -> np.ndarray:
         """The initial centre as the estimator draws it, from the true mask (+ jitter)."""

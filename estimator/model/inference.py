@@ -30,6 +30,7 @@ from estimator.imaging import (
     check_rgb,
     check_same_camera,
     crop_with_K,
+    resize_rgb,
     resize_with_K,
 )
 from estimator.model.records import EstimatorOutput, Localisation, RoiView
@@ -85,8 +86,7 @@ def encode_view(model: TwoViewEstimator, rgb: np.ndarray) -> ViewFeatures:
     Returns:
         ViewFeatures with batch size 1 at the config size (eval mode, no gradient).
     """
-    a = check_rgb("rgb", rgb)
-    a, _ = resize_with_K(a, np.eye(3), model.image_size)
+    a = resize_rgb(check_rgb("rgb", rgb), model.image_size)
     with _EvalMode(model):
         return model.features(normalize_rgb(a).to(_device(model)))
 

@@ -163,19 +163,18 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     torch.manual_seed(cfg.seed)  # same init on every rank (DDP also broadcasts it)
     train_scenes, val_scenes = split_scenes(cfg)
     obj = ObjectModel.from_bop(models_dir(cfg), cfg.obj_id)
-    with warnings.catch_warnings():
+    base = EstimatorConfig.preset(cfg.preset, **dict(cfg.estimator))
+    with warnings.catch_warnings():  # the calibration's view of the data, at the network size
         if cfg.skip_bad:
             warnings.simplefilter("default")
-        probe = PairDataset(train_scenes, cfg.obj_id, (8, 8), skip_bad=cfg.skip_bad)
-    if len(probe) == 0:
-        raise ValueError(f"data: no pairs of obj_id {cfg.obj_id} in {list(cfg.data)}")
-    base = EstimatorConfig.preset(cfg.preset, **dict(cfg.estimator))
-    factor = None
-    if cfg.roi and "size_depth_factor" not in cfg.estimator:  # calibrated on the training data
-        sized = PairDataset(
+        probe = PairDataset(
             train_scenes, cfg.obj_id, (base.image_width, base.image_height), skip_bad=cfg.skip_bad
         )
-        factor = sized.size_depth_factor(float(obj.diameter))
+    if len(probe) == 0:
+        raise ValueError(f"data: no pairs of obj_id {cfg.obj_id} in {list(cfg.data)}")
+    factor = None
+    if cfg.roi and "size_depth_factor" not in cfg.estimator:  # calibrated on the training data
+        factor = probe.size_depth_factor(float(obj.diameter))
     model = build_estimator(cfg, obj, probe.mean_object_depth, factor).to(device)
     model.set_precision(cfg.precision)  # convolutions in bf16 where supported (autocast)
     torch.manual_seed(cfg.seed + 1 + rank)  # distinct augmentation/jitter streams per rank
