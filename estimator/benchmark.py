@@ -191,9 +191,12 @@ def head_volumes(model: TwoViewEstimator, pair: BenchPair) -> list[torch.Tensor]
             ([r.full, r.quarter, torch.sigmoid(r.seg_logits)], K_t, torch.eye(4)[None]),
             ([q.full, q.quarter, torch.sigmoid(q.seg_logits)], K_t, T_t),
         ]
-        vols = [volume.build_volume(views, model.image_size, out.coarse.cells)]
+        reg = model.sampled_registration()
+        vols = [volume.build_volume(views, model.image_size, out.coarse.cells, registration=reg)]
         if out.fine is not None:
-            vols.append(volume.build_volume(views, model.image_size, out.fine.cells))
+            vols.append(
+                volume.build_volume(views, model.image_size, out.fine.cells, registration=reg)
+            )
     return vols
 
 

@@ -167,6 +167,11 @@ class FeatureNet(nn.Module):
         self.vertex_head = nn.Conv2d(full_channels, 2 * num_keypoints, 1)
         self.full_channels = full_channels
         self.quarter_channels = quarter_channels
+        # Where each map's pixels lie over the input: (stride, offset), pixel j over input
+        # pixel stride * j + offset. The 7x7 stride-2 stem (padding 3) centres half-map pixel j
+        # on input 2j and the 3x3 stride-2 max-pool (padding 1) quarter pixel j on half 2j, so
+        # on input 4j; layer1 and conv4s keep that grid (stride 1, symmetric padding).
+        self.registration = {"full": (1.0, 0.0), "quarter": (4.0, 0.0)}
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")

@@ -153,6 +153,7 @@ def crop_with_K(
     K: np.ndarray,
     box: tuple[float, float, float, float],
     size: tuple[int, int],
+    rotation: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cut a box out of an image, resample it to ``size`` and return the crop's intrinsics.
 
@@ -164,11 +165,19 @@ def crop_with_K(
     crop's intrinsics are that map applied to ``K``, so a 3D point projects to the same crop
     pixel through them as through ``K`` and the map.
 
+    With a ``rotation`` ``R``, the crop is that of the camera turned about its centre by
+    ``R`` (a point ``X`` of this camera's frame is ``R X`` in the turned camera's): the image
+    is first warped by the homography ``K R K^-1`` (exact for any ``K``), so the crop shows
+    what the turned camera sees through the same box and intrinsics. Geometric augmentation
+    (``estimator.data.geometric``) turns a view about the ray through its box centre, an
+    in-plane rotation of the crop about its centre.
+
     Args:
         rgb: (h, w, 3) or (h, w) image.
         K: (3, 3) intrinsics of ``rgb``.
         box: (u0, v0, u1, v1) with ``u1 > u0`` and ``v1 > v0``, pixels of ``rgb``.
         size: (W, H) of the crop, pixels.
+        rotation: (3, 3) rotation ``R_new_old`` of the camera about its centre, or None.
 
     Returns:
         ((H, W, 3) or (H, W) crop, (3, 3) intrinsics of the crop).
@@ -188,8 +197,19 @@ def crop_with_K(
         raise ValueError(f"size: expected a positive (W, H), got {size}")
     sx, sy = W / (u1 - u0), H / (v1 - v0)
     A = np.array([[sx, 0.0, -sx * u0 - 0.5], [0.0, sy, -sy * v0 - 0.5]])  # image -> crop pixels
-    crop = cv2.warpAffine(
-        np.ascontiguousarray(rgb), A, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
-    )
-    K_crop = np.vstack([A, [0.0, 0.0, 1.0]]) @ np.asarray(K, np.float64)  # (3, 3)
+    K = np.asarray(K, np.float64)
+    K_crop = np.vstack([A, [0.0, 0.0, 1.0]]) @ K  # (3, 3)
+    src = np.ascontiguousarray(rgb)
+    if rotation is None:
+        crop = cv2.warpAffine(
+            src, A, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )  # fmt: skip
+        return crop, K_crop
+    R = np.asarray(rotation, np.float64)
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ValueError(f"rotation: expected a (3, 3) rotation matrix, got {R.tolist()}")
+    M = K_crop @ R @ np.linalg.inv(K)  # image pixels -> pixels of the turned camera's crop
+    crop = cv2.warpPerspective(
+        src, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+    )  # fmt: skip
     return crop, K_crop

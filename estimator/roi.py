@@ -98,13 +98,30 @@ class RoiSpec:
 class RoiJitter:
     """Training-time noise of the initial centre (CDPN's dynamic zoom-in).
 
+    Either ranges (uniform shift, log-uniform depth factor) or measured test-time errors to
+    draw from (``samples``, see ``estimator.evaluation.centres``): then the ranges are unused.
+
     Attributes:
         shift: the centroid moves by up to ``shift * extent`` pixels per axis (uniform).
         depth_scale: (low, high): the depth is multiplied by a log-uniform factor in it.
+        samples: ((du, dv, depth_ratio), ...) measured errors, the shift in units of the
+            extent; one is drawn uniformly per centre. Empty: use the ranges.
     """
 
     shift: float = 0.15
     depth_scale: tuple[float, float] = (0.8, 1.25)
+    samples: tuple[tuple[float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        arr = np.asarray(self.samples, np.float64).reshape(-1, 3) if self.samples else None
+        if arr is not None and not (np.isfinite(arr).all() and (arr[:, 2] > 0).all()):
+            raise ValueError("samples: expected finite (du, dv, depth_ratio) with depth_ratio > 0")
+        lo, hi = self.depth_scale
+        if not (self.shift >= 0 and 0 < lo <= hi):
+            raise ValueError(
+                f"shift, depth_scale: expected >= 0 and 0 < low <= high, got {self.shift}, "
+                f"{self.depth_scale}"
+            )
 
 
 def mask_region(prob: np.ndarray, threshold: float = 0.5) -> Region | None:
@@ -168,12 +185,18 @@ def jitter_center(
         K: (3, 3) intrinsics the extent is measured in.
         extent: the mask's extent, pixels.
         jitter: the noise ranges.
-        u: (3,) uniform numbers in [0, 1) (shift u, shift v, depth).
+        u: (3,) uniform numbers in [0, 1) (shift u, shift v, depth; with ``samples``, the
+            first picks the sample).
 
     Returns:
         (3,) the moved centre.
     """
     uv, z = project(center[None], K)
+    if jitter.samples:  # a measured error, drawn uniformly with u[0]
+        n = len(jitter.samples)
+        du, dv, ratio = jitter.samples[min(int(u[0] * n), n - 1)]
+        uv = uv[0] + np.array([du, dv]) * extent
+        return unproject(uv[None], np.array([float(z[0]) * ratio]), K)[0]
     uv = uv[0] + (2.0 * u[:2] - 1.0) * jitter.shift * extent
     lo, hi = np.log(jitter.depth_scale)
     z_new = float(z[0]) * float(np.exp(lo + (hi - lo) * u[2]))
@@ -249,7 +272,13 @@ def whole_image_box(width: int, height: int, aspect: float) -> tuple:
     return _with_aspect(np.array([-0.5, -0.5, width - 0.5, height - 0.5]), aspect)
 
 
-def crop_mask(mask: np.ndarray, K: np.ndarray, box: tuple, size: tuple[int, int]) -> np.ndarray:
+def crop_mask(
+    mask: np.ndarray,
+    K: np.ndarray,
+    box: tuple,
+    size: tuple[int, int],
+    rotation: np.ndarray | None = None,
+) -> np.ndarray:
     """A bool mask cut like :func:`estimator.imaging.crop_with_K` cuts its image.
 
     Args:
@@ -257,11 +286,12 @@ def crop_mask(mask: np.ndarray, K: np.ndarray, box: tuple, size: tuple[int, int]
         K: (3, 3) intrinsics of it.
         box: (u0, v0, u1, v1), pixels.
         size: (W, H) of the crop.
+        rotation: the camera's turn, as in ``crop_with_K``, or None.
 
     Returns:
         (H, W) bool: crop pixels whose bilinear sample of the mask is >= 0.5.
     """
     from estimator.imaging import crop_with_K
 
-    crop, _ = crop_with_K(np.asarray(mask, np.uint8) * 255, K, box, size)
+    crop, _ = crop_with_K(np.asarray(mask, np.uint8) * 255, K, box, size, rotation)
     return crop >= 128

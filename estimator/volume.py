@@ -12,13 +12,22 @@ centre, with no half-pixel term to get wrong. (``align_corners=False`` with
 ``x_n = (2 u + 1) / W_i - 1`` is the same sampling; we pick the form without the offset.)
 A cell is *inside* a view when its projection lies in the image extent
 ``-0.5 <= u <= W - 0.5``, ``-0.5 <= v <= H - 0.5`` (the outer edges of the edge pixels) and in
-front of the camera (``z > z_min``). Because :func:`estimator.geometry.scale_intrinsics`
-maps image extents onto image extents, this test gives the same answer at every feature
-resolution. Inside the half-pixel border the edge pixel's value is used (``padding_mode=
-"border"``); every other cell gets ``fill_value`` by an explicit mask.
+front of the camera (``z > z_min``), tested once in the image's pixels for all of a view's
+maps. Inside the image, a map smaller than the image uses its edge pixel's value beyond its
+outermost pixel centres (``padding_mode="border"``); every other cell gets ``fill_value`` by
+an explicit mask.
+
+Registration: each feature map is sampled through its own intrinsics
+(:func:`map_intrinsics`), either as if it were the image resized (``scale_intrinsics``, what
+the models shipped before issue 19 were trained with) or through the map's true
+``(stride, offset)``: a ResNet stem puts quarter-map pixel ``j`` over input pixel ``4 j``,
+1.5 input pixels from the resize convention's ``4 j + 1.5``
+(``FeatureNet.registration``).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -26,6 +35,9 @@ import torch.nn.functional as F
 from estimator.geometry import project, scale_intrinsics, transform_points
 
 Tensor = torch.Tensor
+Registration = tuple[float, float] | None
+"""``(stride, offset)`` of a feature map: its pixel ``j`` lies over image pixel
+``stride * j + offset``; None: the map is the image resized (see :func:`map_intrinsics`)."""
 
 
 def make_grid(center_ref: Tensor, shape: tuple[int, int, int], spacing: float) -> Tensor:
@@ -66,6 +78,42 @@ def _check_cells(cells_ref: Tensor) -> None:
         raise ValueError(f"cells_ref: expected (B, D, H, W, 3), got {tuple(cells_ref.shape)}")
 
 
+def map_intrinsics(
+    K: Tensor, image_size: tuple[int, int], map_size: tuple[int, int], registration: Registration
+) -> Tensor:
+    """Intrinsics of a feature map of an image of ``image_size`` (the map's pixel grid).
+
+    Args:
+        K: (..., 3, 3) intrinsics of the image.
+        image_size: (W, H) of the image, pixels.
+        map_size: (W_i, H_i) of the feature map.
+        registration: ``(stride, offset)``: map pixel ``j`` lies over image pixel
+            ``stride * j + offset`` (both axes), e.g. ``(4, 0)`` for a ResNet stem's quarter
+            map (7x7 stride-2 conv with padding 3, then 3x3 stride-2 max-pool with padding 1);
+            None: the map is the image resized (``scale_intrinsics``: pixel ``j`` over
+            ``(j + 0.5) * W / W_i - 0.5``).
+
+    Returns:
+        (..., 3, 3) intrinsics in the map's pixels.
+
+    Example:
+        >>> K = torch.tensor([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]])
+        >>> map_intrinsics(K, (160, 120), (40, 30), (4.0, 0.0))[0].tolist()
+        [25.0, 0.0, 20.0]
+        >>> map_intrinsics(K, (160, 120), (40, 30), None)[0].tolist()
+        [25.0, 0.0, 19.625]
+    """
+    if registration is None:
+        return scale_intrinsics(K, map_size[0] / image_size[0], map_size[1] / image_size[1])
+    stride, offset = (float(x) for x in registration)
+    if not stride > 0:
+        raise ValueError(f"registration: expected a positive stride, got {registration}")
+    K2 = K.clone()
+    K2[..., :2, :] = K[..., :2, :] / stride
+    K2[..., :2, 2] = (K[..., :2, 2] - offset) / stride
+    return K2
+
+
 def sample_view(
     feature_maps: list[Tensor],
     K: Tensor,
@@ -75,6 +123,7 @@ def sample_view(
     fill_value: float = 0.0,
     z_min: float = 1e-3,
     out: Tensor | None = None,
+    registration: Sequence[Registration] | None = None,
 ) -> Tensor:
     """Sample one view's feature maps at the projections of the cell centres.
 
@@ -91,6 +140,8 @@ def sample_view(
         z_min: cells with depth ``z <= z_min`` (metres) in this camera count as behind it.
         out: a (B, sum_i C_i, D, H, W) tensor (any dtype and memory layout) to write the
             samples into, or None for a new float tensor.
+        registration: per map, where its pixels lie over the image (see
+            :func:`map_intrinsics`); None: every map as a resized image.
 
     Returns:
         (B, sum_i C_i, D, H, W) sampled features, in the order of ``feature_maps`` (``out``
@@ -110,38 +161,50 @@ def sample_view(
     if not feature_maps:
         raise ValueError("feature_maps: expected at least one (B, C, H, W) map, got none")
     img_w, img_h = image_size
+    if registration is None:
+        registration = [None] * len(feature_maps)
+    if len(registration) != len(feature_maps):
+        raise ValueError(
+            f"registration: expected one entry per feature map ({len(feature_maps)}), "
+            f"got {len(registration)}"
+        )
     points_cam = transform_points(T_cam_ref, cells_ref.reshape(B, -1, 3))  # (B, P, 3)
     in_front = points_cam[..., 2] > z_min  # (B, P)
     # Double where: cells behind the camera are projected from a harmless dummy point, so
     # neither the forward nor the backward ever divides by a tiny depth.
     dummy = points_cam.new_tensor([0.0, 0.0, 1.0])
     points_safe = torch.where(in_front[..., None], points_cam, dummy)  # (B, P, 3)
-    grids: dict[tuple[int, int], tuple[Tensor, Tensor]] = {}  # one projection per resolution
+    # inside the image extent (the outer edges of its edge pixels): one test for every map
+    uv_img, _ = project(points_safe, K)  # (B, P, 2), image pixels
+    u_img, v_img = uv_img[..., 0], uv_img[..., 1]
+    inside = in_front & (u_img >= -0.5) & (u_img <= img_w - 0.5)
+    inside = (inside & (v_img >= -0.5) & (v_img <= img_h - 0.5)).view(B, 1, D, H * W)
+    grids: dict[tuple, Tensor] = {}  # one projection per map size and registration
     if out is None:
         c_total = sum(int(f.shape[1]) for f in feature_maps)
         out = feature_maps[0].new_empty(B, c_total, D, H, W)
     c0 = 0
-    for i, fmap in enumerate(feature_maps):
+    for i, (fmap, reg) in enumerate(zip(feature_maps, registration, strict=True)):
         if fmap.ndim != 4 or fmap.shape[0] != B:
             raise ValueError(
                 f"feature_maps[{i}]: expected ({B}, C, H_i, W_i), got {tuple(fmap.shape)}"
             )
         C, Hi, Wi = fmap.shape[1:]
-        if (Hi, Wi) not in grids:
-            K_i = scale_intrinsics(K, Wi / img_w, Hi / img_h)  # (B, 3, 3)
+        key = (Hi, Wi, None if reg is None else tuple(float(x) for x in reg))
+        if key not in grids:
+            K_i = map_intrinsics(K, image_size, (Wi, Hi), reg)  # (B, 3, 3)
             uv, _ = project(points_safe, K_i)  # (B, P, 2), pixels of this map
             u, v = uv[..., 0], uv[..., 1]  # (B, P)
-            inside = in_front & (u >= -0.5) & (u <= Wi - 0.5) & (v >= -0.5) & (v <= Hi - 0.5)
             # align_corners=True: -1 / +1 are the centres of the first / last pixel.
             xn = 2.0 * u / max(Wi - 1, 1) - 1.0 if Wi > 1 else torch.zeros_like(u)  # (B, P)
             yn = 2.0 * v / max(Hi - 1, 1) - 1.0 if Hi > 1 else torch.zeros_like(v)  # (B, P)
             grid = torch.stack([xn, yn], dim=-1).view(B, D, H * W, 2)  # (B, D, HW, 2)
-            grids[(Hi, Wi)] = (grid, inside.view(B, 1, D, H * W))  # mask (B, 1, D, H*W)
-        grid, mask = grids[(Hi, Wi)]
+            grids[key] = grid
+        grid = grids[key]
         sampled = F.grid_sample(
             fmap, grid.to(fmap.dtype), mode="bilinear", padding_mode="border", align_corners=True
         )  # (B, C, D, H*W)
-        sampled = sampled.masked_fill_(~mask, fill_value)  # (B, C, D, H*W); outside -> fill
+        sampled = sampled.masked_fill_(~inside, fill_value)  # (B, C, D, H*W); outside -> fill
         out[:, c0 : c0 + C] = sampled.view(B, C, D, H, W)  # one pass: dtype and layout of out
         c0 += C
     return out  # (B, sum C_i, D, H, W)
@@ -154,6 +217,7 @@ def build_volume(
     fill_value: float = 0.0,
     dtype: torch.dtype | None = None,
     channels_last: bool = False,
+    registration: Sequence[Registration] | None = None,
 ) -> Tensor:
     """The geometric volume: every view's samples concatenated per cell.
 
@@ -168,6 +232,8 @@ def build_volume(
             on the write); None: the maps' dtype.
         channels_last: lay the volume out as ``torch.channels_last_3d`` (what the 3D heads
             run on) instead of contiguous.
+        registration: per feature map of a view (the same for every view), see
+            :func:`sample_view`; None: every map as a resized image.
 
     Returns:
         (B, C_total, D, H, W) with ``C_total`` the sum of all views' channels, view-major
@@ -187,6 +253,9 @@ def build_volume(
     c0 = 0
     for fmaps, K, T_cam_ref in views:
         c = sum(int(f.shape[1]) for f in fmaps)
-        sample_view(fmaps, K, image_size, T_cam_ref, cells_ref, fill_value, out=vol[:, c0 : c0 + c])
+        sample_view(
+            fmaps, K, image_size, T_cam_ref, cells_ref, fill_value, out=vol[:, c0 : c0 + c],
+            registration=registration,
+        )  # fmt: skip
         c0 += c
     return vol  # (B, C_total, D, H, W)

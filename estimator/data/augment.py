@@ -1,9 +1,10 @@
 """Photometric augmentation of one image: colour jitter, Gaussian noise, blur.
 
-Only photometric augmentation is applied, independently to each view of a pair: geometric
-augmentation would break the two-view geometry (``K``, ``T_query_ref``). Randomness comes from
-torch's default generator, which ``torch.utils.data.DataLoader`` seeds per worker
-(``base_seed + worker_id``), so ``torch.manual_seed`` makes a run reproducible.
+Photometric only, independently to each view of a pair; the geometric augmentation, which
+must change each view's camera with its image, is :mod:`estimator.data.geometric`.
+Randomness comes from torch's default generator, which ``torch.utils.data.DataLoader``
+seeds per worker (``base_seed + worker_id``), so ``torch.manual_seed`` makes a run
+reproducible.
 """
 
 from __future__ import annotations

@@ -6,8 +6,9 @@ scene); images are loaded per item and, for training, augmented photometrically
 the estimator cuts it at test time: the initial centre from the true visible mask of the
 reference (at the config size), moved by ``roi_jitter`` like a test-time error, both views
 cropped around it at full resolution with their intrinsics, plus the whole reference image
-for the localisation. Without one, both images are resized (``estimator.imaging``). No
-MuJoCo here.
+for the localisation; ``geometric`` (``estimator.data.geometric``) then turns, zooms and
+shifts each view's crop as a change of that view's camera, with its poses changed to match.
+Without a RoI, both images are resized (``estimator.imaging``). No MuJoCo here.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from torch.utils.data import Dataset
 from estimator import bop
 from estimator import roi as roi_lib
 from estimator.data.augment import AugmentConfig, augment_image
+from estimator.data.geometric import GeometricAugment, ViewWarp, draw_view_warp, identity_warp
 from estimator.data.pairs import BAD_INPUT, MetaPair, scene_pairs
 from estimator.geometry import invert_transform
 from estimator.imaging import crop_with_K, resize_mask, resize_with_K
@@ -95,6 +97,7 @@ class PairDataset(Dataset):
         roi: cut both views around the object as the estimator does (``RoiSpec``), or None
             (resize the whole images).
         roi_jitter: the initial centre's training noise with ``roi`` (None: none).
+        geometric: per-view geometric augmentation of the crops (needs ``roi``), or None.
 
     Where training cannot cut a pair as inference would, it still returns one (inference
     would answer ``not_found``): a reference without a visible mask is cut around the true
@@ -114,6 +117,7 @@ class PairDataset(Dataset):
         augment_config: AugmentConfig = AugmentConfig(),  # noqa: B008 - frozen, immutable
         roi: roi_lib.RoiSpec | None = None,
         roi_jitter: roi_lib.RoiJitter | None = None,
+        geometric: GeometricAugment | None = None,
     ) -> None:
         if isinstance(roots, (str, Path)):
             roots = [roots]
@@ -127,6 +131,9 @@ class PairDataset(Dataset):
         self.augment_config = augment_config
         self.roi = roi
         self.roi_jitter = roi_jitter
+        if geometric is not None and roi is None:
+            raise ValueError("geometric: the geometric augmentation warps RoI crops; give roi too")
+        self.geometric = geometric
         self.skip_bad = bool(skip_bad)
         self.num_skipped = 0
         self.pairs: list[MetaPair] = []
@@ -198,12 +205,19 @@ class PairDataset(Dataset):
         rgb, K = resize_with_K(view.rgb, view.K, self.image_size)
         return rgb, resize_mask(self._mask(view), self.image_size), K
 
-    def _crop(self, view: View, box: tuple | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _warp(self, view: View, box: tuple | None) -> ViewWarp:
+        """The view's crop box (and camera turn, with ``geometric``)."""
         if box is None:  # the centre is behind the camera: the whole image, at the crop aspect
             h, w = view.rgb.shape[:2]
             box = roi_lib.whole_image_box(w, h, self.roi.aspect)
-        rgb, K = crop_with_K(view.rgb, view.K, box, self.image_size)
-        return rgb, roi_lib.crop_mask(self._mask(view), view.K, box, self.image_size), K
+        if self.geometric is None:
+            return identity_warp(box)
+        return draw_view_warp(box, view.K, self.geometric)
+
+    def _crop(self, view: View, warp: ViewWarp) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        R = None if np.array_equal(warp.rotation, np.eye(3)) else warp.rotation
+        rgb, K = crop_with_K(view.rgb, view.K, warp.box, self.image_size, R)
+        return rgb, roi_lib.crop_mask(self._mask(view), view.K, warp.box, self.image_size, R), K
 
     def _roi_center(self, p: MetaPair, mask_loc: np.ndarray, K_loc: np.ndarray) -> np.ndarray:
         """The initial centre as the estimator draws it, from the true mask (+ jitter)."""
@@ -227,15 +241,23 @@ class PairDataset(Dataset):
         ref = bop.load_view(p.ref, load_depth=False)
         query = bop.load_view(p.query, load_depth=False)
         rgb_l, mask_l, K_l = self._resize(ref)
+        T_ref_obj, T_query_ref = p.ref.T_cam_obj, p.T_query_ref
         if self.roi is None:
             rgb_r, mask_r, K = rgb_l, mask_l, K_l
             rgb_q, mask_q, K_q = self._resize(query)
             center = np.full(3, np.nan)
         else:
             center = self._roi_center(p, mask_l, K_l)
-            rgb_r, mask_r, K = self._crop(ref, roi_lib.reference_box(center, ref.K, self.roi))
-            q_box = roi_lib.query_box(center, p.T_query_ref, query.K, self.roi)
-            rgb_q, mask_q, K_q = self._crop(query, q_box)
+            warp_r = self._warp(ref, roi_lib.reference_box(center, ref.K, self.roi))
+            warp_q = self._warp(query, roi_lib.query_box(center, p.T_query_ref, query.K, self.roi))
+            rgb_r, mask_r, K = self._crop(ref, warp_r)
+            rgb_q, mask_q, K_q = self._crop(query, warp_q)
+            # the turned cameras' frames: X_ref' = R_r X_ref, X_query' = R_q X_query
+            R_r, R_q = np.eye(4), np.eye(4)
+            R_r[:3, :3], R_q[:3, :3] = warp_r.rotation, warp_q.rotation
+            T_ref_obj = R_r @ T_ref_obj
+            T_query_ref = R_q @ T_query_ref @ R_r.T
+            center = warp_r.rotation @ center
         img_r, img_q = self._to_tensor(rgb_r), self._to_tensor(rgb_q)
         img_l = img_r if self.roi is None else self._to_tensor(rgb_l)
         vf = p.ref.visib_fract
@@ -244,13 +266,13 @@ class PairDataset(Dataset):
             ref_rgb=img_r,
             query_rgb=img_q,
             K=torch.as_tensor(K, dtype=f32),
-            T_query_ref=torch.as_tensor(p.T_query_ref, dtype=f32),
-            T_ref_obj=torch.as_tensor(p.ref.T_cam_obj, dtype=f32),
+            T_query_ref=torch.as_tensor(T_query_ref, dtype=f32),
+            T_ref_obj=torch.as_tensor(T_ref_obj, dtype=f32),
             mask_ref=torch.from_numpy(np.ascontiguousarray(mask_r)),
             mask_query=torch.from_numpy(np.ascontiguousarray(mask_q)),
             visib_fract_ref=torch.tensor(float("nan") if vf is None else vf, dtype=f32),
             baseline_m=torch.tensor(
-                float(np.linalg.norm(invert_transform(p.T_query_ref)[:3, 3])), dtype=f32
+                float(np.linalg.norm(invert_transform(T_query_ref)[:3, 3])), dtype=f32
             ),
             scene_id=torch.tensor(p.ref.scene_id, dtype=torch.int64),
             im_id=torch.tensor(p.ref.im_id, dtype=torch.int64),

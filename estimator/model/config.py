@@ -65,6 +65,14 @@ class EstimatorConfig:
     """Conv3d + BN + ReLU layers of the fine head (the paper: one fewer)."""
     fill_value: float = 0.0
     """Feature value of cells projecting outside an image or behind a camera."""
+    feature_registration: str = "resized"
+    """How the volume samples the quarter-resolution features: "resized" (as if the map were
+    the image resized, ``scale_intrinsics``: 1.5 input pixels off the stem's true grid; the
+    models shipped before issue 19) or "strided" (the map's true grid,
+    ``FeatureNet.registration``)."""
+    fine_center_grad: bool = False
+    """Let the fine level's losses reach the coarse level through the fine grid's centre
+    (the coarse pose); False: the centre is detached (the shipped models)."""
 
     solver: str = "soft_ransac"
     """Pose from the keypoints: "soft_ransac" (paper) or "svd" (all keypoints, ablation)."""
@@ -130,6 +138,11 @@ class EstimatorConfig:
             raise ValueError(
                 "kl_keypoint_reduction: expected 'mean' or 'sum', got "
                 f"{self.kl_keypoint_reduction!r}"
+            )
+        if self.feature_registration not in ("resized", "strided"):
+            raise ValueError(
+                "feature_registration: expected 'resized' or 'strided', got "
+                f"{self.feature_registration!r}"
             )
         if self.solver not in ("soft_ransac", "svd"):
             raise ValueError(f"solver: expected 'soft_ransac' or 'svd', got {self.solver!r}")
@@ -226,9 +239,23 @@ class EstimatorConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> EstimatorConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``.
+
+        A field missing from ``d`` (a file written before the field existed) takes its
+        value in :data:`LEGACY_DEFAULTS` when it has one, so old files keep their behaviour.
+        """
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
             raise ValueError(f"config: unknown fields {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+        legacy = {k: v for k, v in LEGACY_DEFAULTS.items() if k not in d}
+        return cls(**legacy, **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+LEGACY_DEFAULTS: dict[str, Any] = {
+    "kl_direction": "target_first",
+    "kl_keypoint_reduction": "mean",
+    "feature_registration": "resized",
+    "fine_center_grad": False,
+}
+"""What a config file without these fields was trained with (``EstimatorConfig.from_dict``)."""

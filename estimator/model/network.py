@@ -14,8 +14,8 @@ BatchNorm differs):
 3. Coarse volume (``config.coarse_shape`` cells of ``config.coarse_spacing``) around the centre,
    3D head -> per-keypoint log-probabilities -> soft-argmax keypoints -> solver.
 4. Fine volume around the coarse estimate's object centre (``T_ref_obj`` applied to the
-   object's centre keypoint, detached), range ``config.fine_range_factor * diameter``, a head
-   with one conv layer fewer -> keypoints -> solver.
+   object's centre keypoint; detached unless ``config.fine_center_grad``), range
+   ``config.fine_range_factor * diameter``, a head with one conv layer fewer -> keypoints -> solver.
 
 The losses are in :mod:`estimator.model.losses`, the numpy boundary (``predict``, the
 ``PoseEstimator`` protocol) in :mod:`estimator.model.inference`, the exported file in
@@ -220,6 +220,16 @@ class TwoViewEstimator(nn.Module):
             T_ref_obj[:, None], keypoints_ref, kp_obj, c.gamma1, c.gamma2
         )[:, 0]  # (B,)
 
+    def sampled_registration(self) -> list[tuple[float, float] | None] | None:
+        """Per sampled map of a view (full, quarter, mask): its ``(stride, offset)``.
+
+        None with ``config.feature_registration == "resized"``; see ``volume.map_intrinsics``.
+        """
+        if self.config.feature_registration == "resized":
+            return None
+        reg = self.feature_net.registration
+        return [reg["full"], reg["quarter"], reg["full"]]
+
     def _level(
         self,
         head: nn.Module,
@@ -236,6 +246,7 @@ class TwoViewEstimator(nn.Module):
             self.config.fill_value,
             dtype=torch.bfloat16 if self._use_fused() else None,  # what the bf16 heads take
             channels_last=True,  # NDHWC: oneDNN's layout, no reorder before the heads
+            registration=self.sampled_registration(),
         )
         log_probs = self._head(head, vol)  # (B, N, D, H, W)
         kps, spread = keypoints.soft_argmax(log_probs, cells)  # (B, N, 3), (B, N)
@@ -304,7 +315,8 @@ class TwoViewEstimator(nn.Module):
         T_final = coarse.solver.T_ref_obj
         if self.fine_head is not None:
             c_obj = self.keypoints_obj[-1].to(K.dtype).expand(B, 1, 3)  # (B, 1, 3)
-            fine_center = geometry.transform_points(T_final.detach(), c_obj)[:, 0]  # (B, 3)
+            T_c = T_final if self.config.fine_center_grad else T_final.detach()
+            fine_center = geometry.transform_points(T_c, c_obj)[:, 0]  # (B, 3)
             fine = self._level(
                 self.fine_head, fine_center, self.fine_shape, self.fine_spacing, views
             )

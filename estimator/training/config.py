@@ -7,6 +7,7 @@ A frozen dataclass with a docstring per field, read from YAML with ``yaml.safe_l
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -15,8 +16,10 @@ from typing import Any
 
 import yaml
 
+from estimator.data.geometric import GeometricAugment
 from estimator.model import EstimatorConfig
 from estimator.precision import check_precision
+from estimator.roi import RoiJitter
 
 __all__ = ["RESUME_MAY_DIFFER", "TrainConfig", "load_config"]
 
@@ -82,6 +85,14 @@ class TrainConfig:
     """RoI jitter: the initial centre's image shift, up to this fraction of the mask extent."""
     roi_depth_scale: tuple[float, float] = (0.8, 1.25)
     """RoI jitter: its depth is scaled by a log-uniform factor in this range."""
+    roi_jitter_samples: str = ""
+    """RoI jitter drawn from measured test-time errors instead of the ranges: a JSON written
+    by ``scripts/measure_centre_error.py --json`` (its ``samples``), measured on held-out
+    data; empty: the ranges ``roi_shift`` / ``roi_depth_scale``."""
+    geometric_augment: Mapping[str, Any] | None = None
+    """PVNet-style per-view geometric augmentation of the crops (in-plane rotation, zoom,
+    shift; ``estimator.data.geometric.GeometricAugment`` fields, ``{}`` its defaults) or
+    None (none); needs ``roi``."""
     val_every: int = 250
     """Validate every this many steps (and at the end)."""
     ckpt_every: int = 100
@@ -130,10 +141,46 @@ class TrainConfig:
             raise ValueError(
                 f"preset: expected one of {EstimatorConfig.PRESETS}, got {self.preset!r}"
             )
+        if self.roi_jitter_samples:
+            self.roi_jitter()  # a clear error on a missing or malformed file now
+        if self.geometric_augment is not None:
+            object.__setattr__(self, "geometric_augment", dict(self.geometric_augment))
+            if not self.roi:
+                raise ValueError("geometric_augment: warps RoI crops; expected roi: true")
+            self.geometric()  # a clear error on a bad field or range now
         names = {f.name for f in dataclasses.fields(EstimatorConfig)}
         unknown = sorted(set(self.estimator) - names)
         if unknown:
             raise ValueError(f"estimator: unknown EstimatorConfig fields {unknown}")
+
+    def roi_jitter(self) -> RoiJitter | None:
+        """The run's ``RoiJitter`` (None without ``roi``)."""
+        if not self.roi:
+            return None
+        if not self.roi_jitter_samples:
+            return RoiJitter(self.roi_shift, tuple(self.roi_depth_scale))
+        path = Path(self.roi_jitter_samples)
+        try:
+            samples = json.loads(path.read_text())["samples"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(
+                f"roi_jitter_samples: expected a JSON with 'samples' from "
+                f"scripts/measure_centre_error.py --json at {path} ({e})"
+            ) from e
+        return RoiJitter(samples=tuple(tuple(float(x) for x in s) for s in samples))
+
+    def geometric(self) -> GeometricAugment | None:
+        """The run's ``GeometricAugment`` (None without ``geometric_augment``)."""
+        if self.geometric_augment is None:
+            return None
+        fields = {f.name for f in dataclasses.fields(GeometricAugment)}
+        unknown = sorted(set(self.geometric_augment) - fields)
+        if unknown:
+            raise ValueError(
+                f"geometric_augment: unknown fields {unknown} (valid: {sorted(fields)})"
+            )
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in self.geometric_augment.items()}
+        return GeometricAugment(**kw)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (tuples as lists) for checkpoints and YAML."""

@@ -39,7 +39,6 @@ from estimator.data import PairDataset
 from estimator.io import atomic_write_text, ensure_writable_dir
 from estimator.model import EstimatorConfig, TwoViewEstimator
 from estimator.objects import ObjectModel
-from estimator.roi import RoiJitter
 from estimator.training.checkpoints import (
     atomic_torch_save,
     check_resume_compatible,
@@ -181,10 +180,10 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     est_cfg = model.config
     size = (est_cfg.image_width, est_cfg.image_height)
     spec = model.roi_spec if cfg.roi else None
-    jitter = RoiJitter(cfg.roi_shift, tuple(cfg.roi_depth_scale)) if cfg.roi else None
+    jitter = cfg.roi_jitter()
     train_ds = PairDataset(
         train_scenes, cfg.obj_id, size, cfg.augment, skip_bad=cfg.skip_bad, roi=spec,
-        roi_jitter=jitter,
+        roi_jitter=jitter, geometric=cfg.geometric(),
     )  # fmt: skip
     val_loader = None
     if val_scenes and rank == 0:  # the RoI from the true mask without jitter

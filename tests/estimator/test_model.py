@@ -215,6 +215,48 @@ def test_forward_and_loss_are_finite(box):
     assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
 
 
+@pytest.mark.parametrize("grad", [False, True])
+def test_fine_center_gradient_path(box, grad):
+    """``fine_center_grad``: the fine losses reach the coarse head through the fine grid's
+    centre (the coarse pose) only when asked to; detached, they do not."""
+    cfg = EstimatorConfig.preset("tiny", fine_center_grad=grad)
+    torch.manual_seed(0)
+    model = TwoViewEstimator(cfg, box).train()
+    pairs, K = make_pairs(cfg, 2)
+    inp, tgt = to_batch(model, pairs, K)
+    terms = model.loss(model(inp), tgt)
+    (terms.pose_fine + terms.keypoint_fine).backward()
+    g = sum(float(p.grad.abs().sum()) for p in model.coarse_head.parameters() if p.grad is not None)
+    assert (g > 0) == grad
+
+
+def test_feature_registration_changes_only_the_quarter_sampling(box):
+    """The "strided" registration moves the quarter samples onto the stem's grid."""
+    torch.manual_seed(0)
+    a = TwoViewEstimator(EstimatorConfig.preset("tiny"), box).eval()
+    b = TwoViewEstimator(EstimatorConfig.preset("tiny", feature_registration="strided"), box)
+    b.load_state_dict(a.state_dict())
+    b.eval()
+    assert a.sampled_registration() is None
+    assert b.sampled_registration() == [(1.0, 0.0), (4.0, 0.0), (1.0, 0.0)]
+    pairs, K = make_pairs(a.config, 1)
+    inp, _ = to_batch(a, pairs, K)
+    with torch.no_grad():
+        la, lb = a(inp).coarse.log_probs, b(inp).coarse.log_probs
+    assert not torch.allclose(la, lb)
+    with pytest.raises(ValueError, match="feature_registration"):
+        EstimatorConfig(feature_registration="bilinear")
+
+
+def test_config_from_an_old_file_keeps_its_training_choices():
+    d = EstimatorConfig.preset("fast").to_dict()
+    for k in ("kl_direction", "kl_keypoint_reduction", "feature_registration", "fine_center_grad"):
+        d.pop(k)
+    old = EstimatorConfig.from_dict(d)
+    assert (old.kl_direction, old.kl_keypoint_reduction) == ("target_first", "mean")
+    assert old.feature_registration == "resized" and old.fine_center_grad is False
+
+
 @pytest.mark.parametrize("override", [{"use_fine": False}, {"solver": "svd"}])
 def test_variants(box, override):
     cfg = EstimatorConfig.preset("tiny", **override)

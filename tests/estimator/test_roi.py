@@ -5,6 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from estimator import bop, roi
 from estimator.data import PairDataset
@@ -130,3 +131,103 @@ def test_roi_pairs_are_cut_around_the_object(tmp_path):
         assert s.loc_rgb.shape == s.ref_rgb.shape == (3, 24, 32)
         np.testing.assert_array_equal(s.mask_loc.numpy(), plain[i].mask_ref.numpy())
     assert not np.isfinite(plain[0].center_ref.numpy()).any()  # no RoI: NaN centre
+
+
+def _sampled_colours(sample, cells_obj):
+    """(2, 3, P) colours of both crops at the projections of object-frame points, and (P,)
+    whether every point falls inside both crops."""
+    from estimator.volume import sample_view
+
+    T_ref_obj = sample.T_ref_obj.double()[None]
+    cells = transform_points(T_ref_obj, cells_obj[None]).view(1, 1, 1, -1, 3)  # (1,1,1,P,3)
+    views = [
+        (sample.ref_rgb, sample.K, torch.eye(4, dtype=torch.float64)),
+        (sample.query_rgb, sample.K_query, sample.T_query_ref),
+    ]
+    out, inside = [], torch.ones(cells.shape[3], dtype=torch.bool)
+    for img, K, T in views:
+        W, H = img.shape[2], img.shape[1]
+        v = sample_view([img.double()[None]], K.double()[None], (W, H), T.double()[None], cells)
+        out.append(v.view(3, -1))
+        cam = transform_points(T.double()[None], cells.view(1, -1, 3))
+        uv, _ = project(cam, K.double()[None])
+        u, v = uv[0, :, 0], uv[0, :, 1]
+        inside &= (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
+    return torch.stack(out), inside
+
+
+def test_geometric_augmentation_samples_the_same_object_points(tmp_path):
+    """A turned, zoomed and shifted crop of each view, with its K and poses changed to match,
+    samples the same colours at the same object points as the plain crops (issue 19)."""
+    from estimator.data import GeometricAugment
+    from tests.estimator.tiny_bop import make_views, tiny_object
+
+    obj = tiny_object()
+    bop.write_scene(tmp_path / "train", 0, make_views(obj, 6, seed=5), obj_id=obj.obj_id)
+    spec = roi.RoiSpec(diameter=obj.diameter, size_depth_factor=0.9, aspect=4 / 3)
+    size = (64, 48)
+    plain = PairDataset(tmp_path / "train", obj_id=obj.obj_id, image_size=size, roi=spec)
+    geo = GeometricAugment(prob=1.0, rotation_deg=30.0, scale=(0.8, 1.25), shift=0.1)
+    warped = PairDataset(
+        tmp_path / "train", obj_id=obj.obj_id, image_size=size, roi=spec, geometric=geo
+    )
+    g = torch.linspace(-0.06, 0.06, 7, dtype=torch.float64)
+    cells_obj = torch.stack(torch.meshgrid(g, g, g, indexing="ij"), -1).view(-1, 3)
+    cells_obj = cells_obj + torch.tensor(np.array(obj.center), dtype=torch.float64)
+    torch.manual_seed(0)
+    for i in range(len(plain)):
+        a, b = plain[i], warped[i]
+        assert not torch.allclose(a.T_ref_obj, b.T_ref_obj, atol=1e-3)  # the frames did turn
+        assert not torch.equal(a.ref_rgb, b.ref_rgb)
+        ca, ia = _sampled_colours(a, cells_obj)
+        cb, ib = _sampled_colours(b, cells_obj)
+        both = ia & ib
+        assert both.sum() > 50
+        err = (ca - cb).abs()[..., both]  # (2, 3, P')
+        assert float(err.median()) < 0.01 and float(err.mean()) < 0.05
+        # control: the warped images read with the plain geometry do not match
+        wrong = b._replace(
+            K=a.K, K_query=a.K_query, T_ref_obj=a.T_ref_obj, T_query_ref=a.T_query_ref
+        )
+        cw, iw = _sampled_colours(wrong, cells_obj)
+        assert float((ca - cw).abs()[..., ia & iw].mean()) > 5 * float(err.mean())
+    # the baseline and the centre stay consistent: the camera centres do not move
+    assert torch.allclose(a.baseline_m, b.baseline_m, atol=1e-5)
+    c_true = transform_points(b.T_ref_obj.double().numpy(), obj.center[None])[0]
+    assert np.linalg.norm(b.center_ref.double().numpy() - c_true) < 0.5 * obj.diameter
+    with pytest.raises(ValueError, match="geometric"):
+        PairDataset(tmp_path / "train", obj_id=obj.obj_id, image_size=size, geometric=geo)
+    for kw, name in ((dict(prob=2.0), "prob"), (dict(scale=(1.2, 0.9)), "scale")):
+        with pytest.raises(ValueError, match=name):
+            GeometricAugment(**kw)
+
+
+def test_jitter_from_measured_samples_and_suggested_ranges(tmp_path):
+    from estimator.evaluation.centres import CentreErrors, suggest_jitter
+    from estimator.training.config import TrainConfig
+
+    K = np.array([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]])
+    c = np.array([0.05, -0.02, 0.6])
+    j = roi.RoiJitter(samples=((0.1, -0.2, 0.9), (0.0, 0.0, 1.0)))
+    moved = roi.jitter_center(c, K, 30.0, j, np.array([0.2, 0.9, 0.9]))  # u[0] < 0.5: sample 0
+    uv0, z0 = project(c[None], K)
+    uv1, z1 = project(moved[None], K)
+    np.testing.assert_allclose(uv1[0] - uv0[0], [3.0, -6.0], atol=1e-9)
+    assert z1[0] == pytest.approx(0.9 * z0[0])
+    same = roi.jitter_center(c, K, 30.0, j, np.array([0.99, 0.0, 0.0]))
+    np.testing.assert_allclose(same, c, atol=1e-12)
+    with pytest.raises(ValueError, match="samples"):
+        roi.RoiJitter(samples=((0.0, 0.0, -1.0),))
+    rng = np.random.default_rng(0)
+    shift = rng.uniform(-0.1, 0.1, (1000, 2))
+    e = CentreErrors(shift, rng.uniform(0.9, 1.2, 1000), np.zeros(1000), np.zeros(1000), 0, 1000)
+    s = suggest_jitter(e, 0.9)
+    assert s.shift == pytest.approx(0.09, abs=0.01)
+    assert s.depth_scale[0] == pytest.approx(0.915, abs=0.01)
+    assert s.depth_scale[1] == pytest.approx(1.185, abs=0.01)
+    # a training config reads the samples of scripts/measure_centre_error.py --json
+    path = tmp_path / "errors.json"
+    path.write_text('{"samples": [[0.1, -0.2, 0.9]]}')
+    assert TrainConfig(roi_jitter_samples=str(path)).roi_jitter().samples == ((0.1, -0.2, 0.9),)
+    with pytest.raises(ValueError, match="roi_jitter_samples"):
+        TrainConfig(roi_jitter_samples=str(tmp_path / "missing.json"))

@@ -162,3 +162,50 @@ def test_sample_view_rejects_bad_input():
         sample_view([fmap], torch.eye(3)[None], (10, 10), torch.eye(4)[None], cells[..., :2])
     with pytest.raises(ValueError, match="views"):
         build_volume([], (10, 10), cells)
+
+
+def test_quarter_feature_at_a_known_input_pixel_is_sampled_back_there():
+    """The stem's quarter grid: a feature seen at input pixel (4i, 4j) is sampled back there
+    through ``FeatureNet.registration``; the resize convention misses it by 1.5 px (issue 19)."""
+    from estimator.features import FeatureNet
+    from estimator.geometry import unproject
+
+    net = FeatureNet(2, width=4, blocks=(1, 1, 1, 1), quarter_channels=4, full_channels=4).eval()
+    with torch.no_grad():  # the stem conv passes its input's centre tap through (a delta)
+        net.stem[0].weight.zero_()
+        net.stem[0].weight[0, 0, 3, 3] = 1.0
+    W, H = 64, 48
+    K_img = torch.tensor([[60.0, 0.0, 31.5], [0.0, 60.0, 23.5], [0.0, 0.0, 1.0]], dtype=F64)[None]
+    reg = [net.registration["quarter"]]
+    for u, v in [(16, 12), (28, 20), (40, 8), (4, 36)]:
+        img = torch.zeros(1, 3, H, W)
+        img[0, 0, v, u] = 1.0
+        with torch.no_grad():
+            q = net.pool(net.stem(img))[:, :1].double()  # (1, 1, 12, 16): the quarter grid
+        peak = float(q.max())
+        assert peak > 0.99 and float(q[0, 0, v // 4, u // 4]) == peak
+        X = unproject(torch.tensor([[[u, v]]], dtype=F64), torch.tensor([[0.5]], dtype=F64), K_img)
+        cells = X.view(1, 1, 1, 1, 3)
+        strided = float(sample_view([q], K_img, (W, H), EYE, cells, registration=reg).squeeze())
+        resized = float(sample_view([q], K_img, (W, H), EYE, cells).squeeze())
+        assert strided == pytest.approx(peak, abs=1e-6)
+        assert resized == pytest.approx(peak * (1 - 1.5 / 4) ** 2, abs=1e-6)  # 1.5 px off per axis
+    full = net(torch.zeros(1, 3, H, W))
+    assert tuple(full.quarter.shape[-2:]) == tuple(q.shape[-2:])  # the quarter map is that grid
+
+
+def test_map_intrinsics_resized_matches_scale_intrinsics_and_rejects_bad_stride():
+    from estimator.volume import map_intrinsics
+
+    K_img = K[0]
+    assert torch.allclose(
+        map_intrinsics(K_img, IMAGE, (31, 26), None), scale_intrinsics(K_img, 31 / 121, 26 / 101)
+    )
+    K4 = map_intrinsics(K_img, IMAGE, (31, 26), (4.0, 0.0))
+    uv, _ = project(torch.tensor([[[0.1, -0.05, 1.0]]], dtype=F64), K_img[None])
+    uv4, _ = project(torch.tensor([[[0.1, -0.05, 1.0]]], dtype=F64), K4[None])
+    assert torch.allclose(uv4 * 4.0, uv)  # map pixel j over image pixel 4 j
+    with pytest.raises(ValueError, match="registration"):
+        map_intrinsics(K_img, IMAGE, (31, 26), (0.0, 0.0))
+    with pytest.raises(ValueError, match="registration"):
+        sample_view([torch.zeros(1, 1, 4, 4, dtype=F64)], K, IMAGE, EYE, _grid(), registration=[])

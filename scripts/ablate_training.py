@@ -1,0 +1,202 @@
+"""Issue 19's training ablation: each change alone and all together, same data and budget.
+
+    python scripts/ablate_training.py --config configs/estimator_fast.yaml --steps 2500 \
+        --data data/mug-wild/test data/mug-wild/test_occluded
+
+Every row trains ``scripts/train_estimator.py`` with the config plus the row's overrides
+(same seed, data, steps and schedule), into ``<runs>/<row>``, keeps the best checkpoint on
+the config's validation split, then scores it with ``scripts/evaluate_estimator.py`` (ours,
+coarse + fine, and coarse only) on the held-out ``--data`` splits into ``<results>/<row>``.
+``--parallel`` rows run at once (one torch thread each). A finished row is not redone; a
+killed one resumes from its ``last.pt``. The table (accuracy per split with its 95 %
+bootstrap interval over scenes, and the paired difference to the baseline on the same
+pairs) is printed and written to ``<results>/table.md``.
+
+Rows:
+  baseline          the config as it is (the shipped models' training)
+  kl_paper          KL as the paper writes it: D_KL(Q^v || Q^k), summed over the keypoints
+  centres_measured  RoI jitter drawn from the measured test-time centre errors (val split)
+  fine_center_grad  the fine level's losses reach the coarse level through its centre
+  geometric         per-view geometric augmentation (in-plane rotation, zoom, shift)
+  registration      quarter features sampled on the stem's true grid ("strided")
+  all               all of the above
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from estimator.evaluation.compare import compare, load_per_pair
+from estimator.io import atomic_write_text
+
+CHANGES: dict[str, dict] = {
+    "kl_paper": {"estimator": {"kl_direction": "paper", "kl_keypoint_reduction": "sum"}},
+    "centres_measured": {"roi_jitter_samples": "configs/centre_error_mug_val.json"},
+    "fine_center_grad": {"estimator": {"fine_center_grad": True}},
+    "geometric": {"geometric_augment": {}},
+    "registration": {"estimator": {"feature_registration": "strided"}},
+}
+
+
+def _merge(base: dict, *changes: dict) -> dict:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for ch in changes:
+        for k, v in ch.items():
+            if isinstance(v, dict) and isinstance(out.get(k), dict):
+                out[k] = {**out[k], **v}
+            else:
+                out[k] = v
+    return out
+
+
+def rows(centres_file: str) -> dict[str, dict]:
+    """Row name -> TrainConfig overrides (the baseline has none)."""
+    ch = dict(CHANGES)
+    ch["centres_measured"] = {"roi_jitter_samples": centres_file}
+    return {"baseline": {}, **ch, "all": _merge({}, *ch.values())}
+
+
+def _job(name: str, overrides: dict, args: argparse.Namespace) -> list[list[str]]:
+    """The commands of one row: train (or resume), then evaluate."""
+    base = yaml.safe_load(Path(args.config).read_text())
+    run_dir = Path(args.runs) / name
+    res_dir = Path(args.results) / name
+    cmds = []
+    if not (run_dir / "estimator.pt").exists():
+        merged = _merge(
+            {"estimator": base.get("estimator") or {}},
+            overrides,
+            {"steps": args.steps, "out_dir": str(run_dir), "progress": False},
+        )  # fmt: skip
+        kv = [f"{k}={json.dumps(v)}" for k, v in merged.items()]  # JSON is YAML
+        resume = ["--resume"] if (run_dir / "last.pt").exists() else []
+        cmds.append([sys.executable, "scripts/train_estimator.py", "--config", args.config,
+                     *resume, *kv])  # fmt: skip
+    if not (res_dir / "results.json").exists():
+        cmds.append([sys.executable, "scripts/evaluate_estimator.py",
+                     "--checkpoint", str(run_dir / "estimator.pt"), "--data", *args.data,
+                     "--out", str(res_dir), "--methods", "ours_coarse", "ours",
+                     "--hard-cases", "0"])  # fmt: skip
+    return cmds
+
+
+def _run_queue(jobs: dict[str, list[list[str]]], parallel: int, log_dir: Path) -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
+    pending = [(n, c) for n, c in jobs.items() if c]
+    running: dict[str, tuple[subprocess.Popen, list, object]] = {}
+    while pending or running:
+        while pending and len(running) < parallel:
+            name, cmds = pending.pop(0)
+            log = open(log_dir / f"{name}.log", "a")  # noqa: SIM115 - closed when the job ends
+            print(f"start {name}: {' '.join(cmds[0][1:3])}", flush=True)
+            running[name] = (subprocess.Popen(cmds[0], stdout=log, stderr=log, env=env),
+                             cmds[1:], log)  # fmt: skip
+        time.sleep(5)
+        for name in list(running):
+            proc, rest, log = running[name]
+            if proc.poll() is None:
+                continue
+            if proc.returncode != 0:
+                log.close()
+                del running[name]
+                print(f"FAILED {name} (exit {proc.returncode}); see {log_dir / name}.log")
+                continue
+            if rest:
+                running[name] = (subprocess.Popen(rest[0], stdout=log, stderr=log, env=env),
+                                 rest[1:], log)  # fmt: skip
+            else:
+                log.close()
+                del running[name]
+                print(f"done {name}", flush=True)
+
+
+def table(names: list[str], args: argparse.Namespace) -> str:
+    """The markdown table of the evaluated rows against the baseline."""
+    base_path = Path(args.results) / "baseline" / "results.json"
+    if not base_path.exists():
+        raise SystemExit(f"{base_path}: the baseline is not evaluated yet")
+    base = load_per_pair(base_path)
+    lines = []
+    for method, label in (("ours", "coarse + fine"), ("ours_coarse", "coarse only")):
+        splits = None
+        body = []
+        for name in names:
+            path = Path(args.results) / name / "results.json"
+            if not path.exists():
+                continue
+            cmp = compare(load_per_pair(path), base, method, method, args.n_boot)
+            splits = splits or [r.split for r in cmp]
+            best = _best_val(Path(args.runs) / name)
+            cells = []
+            for r in cmp:
+                diff = "-" if name == "baseline" else r.diff.format()
+                cells += [r.a.format(), diff]
+            body.append(f"| {name} | {best} | " + " | ".join(cells) + " |")
+        if not splits:
+            continue
+        head = " | ".join(f"{s} (%) | vs baseline (points)" for s in splits)
+        lines += [f"ADD(-S) < 0.1 d, {label} (`{method}`):", "",
+                  f"| row | best val (%) @ step | {head} |",
+                  "|---|---|" + "---|---|" * len(splits), *body, ""]  # fmt: skip
+    lines.append(
+        f"{args.steps} steps per row, same seed, data and schedule ({args.config}); 95 % "
+        f"bootstrap intervals over scenes ({args.n_boot} resamples); differences paired on "
+        "the same pairs."
+    )
+    return "\n".join(lines) + "\n"
+
+
+def _best_val(run_dir: Path) -> str:
+    import torch
+
+    best = run_dir / "best.pt"
+    if not best.exists():
+        return "-"
+    ckpt = torch.load(best, map_location="cpu", weights_only=True)
+    return f"{100 * float(ckpt['best_metric']):.1f} @ {int(ckpt['best_step'])}"
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--config", default="configs/estimator_fast.yaml")
+    p.add_argument("--steps", type=int, default=2500)
+    p.add_argument(
+        "--data", nargs="+", default=["data/mug-wild/test", "data/mug-wild/test_occluded"]
+    )
+    p.add_argument(
+        "--centres",
+        default="configs/centre_error_mug_val.json",
+        help="measured centre errors (scripts/measure_centre_error.py --json)",
+    )
+    p.add_argument("--runs", default="runs/ablation")
+    p.add_argument("--results", default="results/ablation")
+    p.add_argument("--rows", nargs="+", default=None, help="a subset of the rows, in this order")
+    p.add_argument("--parallel", type=int, default=2)
+    p.add_argument("--table-only", action="store_true", help="only print the table")
+    p.add_argument("--n-boot", type=int, default=2000)
+    args = p.parse_args(argv)
+    all_rows = rows(args.centres)
+    names = args.rows or list(all_rows)
+    unknown = sorted(set(names) - set(all_rows))
+    if unknown:
+        raise SystemExit(f"--rows: unknown {unknown}; expected some of {list(all_rows)}")
+    if not args.table_only:
+        log_dir = Path("logs/ablation")
+        log_dir.mkdir(parents=True, exist_ok=True)
+        Path(args.results).mkdir(parents=True, exist_ok=True)
+        _run_queue({n: _job(n, all_rows[n], args) for n in names}, args.parallel, log_dir)
+    text = table(["baseline", *[n for n in names if n != "baseline"]], args)
+    print(text)
+    atomic_write_text(Path(args.results) / "table.md", text)
+
+
+if __name__ == "__main__":
+    main()
