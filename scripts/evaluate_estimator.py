@@ -23,13 +23,19 @@ def main(argv: list[str] | None = None) -> int:
         "--checkpoint", nargs="+", required=True, help="estimator .pt file(s), one per object"
     )
     p.add_argument("--data", nargs="+", required=True, help="BOP split folders")
+    p.add_argument(
+        "--pvnet",
+        nargs="*",
+        default=[],
+        help="separately trained PVNets (objective pvnet), one per object, for the baselines",
+    )
     p.add_argument("--out", required=True, help="results folder")
     p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     p.add_argument("--max-pairs", type=int, default=0, help="pairs per split (0: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the baselines' voting")
     p.add_argument("--hard-cases", type=int, default=4, help="pairs in Fig. 5")
     p.add_argument("--skip-bad", action="store_true", help="skip corrupt images with a warning")
-    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 per process)")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument(
         "--precision",
@@ -50,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         progress=not a.no_progress_bar,
         precision=a.precision,
     )
-    run_evaluation(a.checkpoint, a.data, a.out, cfg)
+    run_evaluation(a.checkpoint, a.data, a.out, cfg, pvnet_checkpoints=a.pvnet)
     return 0
 
 

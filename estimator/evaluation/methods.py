@@ -49,26 +49,38 @@ def _variant(estimator: TwoViewEstimator, **changes: Any) -> TwoViewEstimator:
     return model.to(estimator.keypoints_obj.device).eval()
 
 
-def make_methods(estimator: TwoViewEstimator, config: EvalConfig) -> dict[str, PoseEstimator]:
+def make_methods(
+    estimator: TwoViewEstimator, config: EvalConfig, pvnet: TwoViewEstimator | None = None
+) -> dict[str, PoseEstimator]:
     """Every method of ``config.methods`` around one trained estimator.
 
     Args:
         estimator: the trained estimator.
         config: evaluation settings (methods, voting hypotheses, seed).
+        pvnet: a separately trained PVNet (``objective="pvnet"``) the baselines run on, with
+            its own localisation and crops; None: the baselines use ``estimator``'s feature
+            network (the joint loss's segmentation and vector-field heads).
 
     Returns:
         ``{name: estimator}`` in the order of ``config.methods``; each is used through
         ``encode_reference(view)`` and ``estimate(ref, query_view, T_query_ref)``.
     """
     nh, seed = config.num_hypotheses, config.seed
+    if pvnet is not None and pvnet.config.objective != "pvnet":
+        raise ValueError(
+            f"pvnet: expected a 'pvnet' objective network, got {pvnet.config.objective!r}"
+        )
+    if estimator.config.objective != "joint":
+        raise ValueError("estimator: expected the two-view estimator; give a PVNet as pvnet=")
+    base = estimator if pvnet is None else pvnet
     out: dict[str, PoseEstimator] = {}
     for name in config.methods:
         if name == "monocular":
-            out[name] = MonocularBaseline(estimator, nh, seed)
+            out[name] = MonocularBaseline(base, nh, seed)
         elif name == "late_fusion_svd":
-            out[name] = LateFusionBaseline(estimator, "svd", nh, seed)
+            out[name] = LateFusionBaseline(base, "svd", nh, seed)
         elif name == "late_fusion_soft_ransac":
-            out[name] = LateFusionBaseline(estimator, "soft_ransac", nh, seed)
+            out[name] = LateFusionBaseline(base, "soft_ransac", nh, seed)
         elif name == "ours":
             out[name] = _variant(estimator, use_fine=True)
         elif name == "ours_coarse":

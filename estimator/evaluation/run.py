@@ -91,6 +91,7 @@ def evaluate_split(
     split_dir: str | Path,
     config: EvalConfig | None = None,
     methods: dict[str, PoseEstimator] | None = None,
+    pvnet: TwoViewEstimator | None = None,
 ) -> SplitRun:
     """Run every method on every pair of one BOP split folder.
 
@@ -99,6 +100,7 @@ def evaluate_split(
         split_dir: a BOP split folder (``.../test``) with scenes of that object.
         config: evaluation settings (None: the defaults).
         methods: ``{name: PoseEstimator}`` (built by ``make_methods`` when None).
+        pvnet: the separately trained PVNet of the baselines (``make_methods``), or None.
 
     Returns:
         SplitRun(results, pairs, indices).
@@ -111,7 +113,7 @@ def evaluate_split(
     split_dir = Path(split_dir)
     obj = check_split_object(estimator, split_dir)
     scorer = metrics.PoseScorer.for_object(obj)  # all mesh vertices, as the BOP toolkit
-    methods = make_methods(estimator, config) if methods is None else methods
+    methods = make_methods(estimator, config, pvnet) if methods is None else methods
     pairs = index_split(split_dir, int(obj.obj_id), config.skip_bad)
     n = len(pairs) if config.max_pairs <= 0 else min(len(pairs), config.max_pairs)
     indices = np.linspace(0, len(pairs) - 1, n).round().astype(int).tolist() if n else []
@@ -192,6 +194,7 @@ def run_evaluation(
     out_dir: str | Path,
     config: EvalConfig | None = None,
     log: Callable[[str], None] = print,
+    pvnet_checkpoints: Sequence[str | Path] = (),
 ) -> EvalReport:
     """Evaluate checkpoints on BOP splits; write tables, figures, ``results.json`` and CSVs.
 
@@ -204,6 +207,9 @@ def run_evaluation(
         out_dir: results folder.
         config: evaluation settings (None: the defaults).
         log: where the tables are printed.
+        pvnet_checkpoints: separately trained PVNets (``objective="pvnet"``), at most one per
+            object, that the baselines of that object run on (``make_methods``); an object
+            without one: the baselines use its estimator's feature network.
 
     Returns:
         EvalReport.
@@ -212,9 +218,21 @@ def run_evaluation(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     estimators: dict[int, tuple[TwoViewEstimator, Path]] = {}
+    models = models_dir_for(Path(data_dirs[0])) if data_dirs else None
+    pvnets: dict[int, tuple[TwoViewEstimator, Path]] = {}
+    for c in pvnet_checkpoints:
+        c = Path(c)
+        net = load_estimator(c, models_dir=models, precision=config.precision)
+        if not isinstance(net, TwoViewEstimator) or net.config.objective != "pvnet":
+            raise ValueError(f"pvnet_checkpoints: {c} is not a PVNet (objective 'pvnet')")
+        oid = int(net.object_model.obj_id)
+        if oid in pvnets:
+            raise ValueError(
+                f"pvnet_checkpoints: two PVNets for obj_id {oid}: {pvnets[oid][1]}, {c}"
+            )
+        pvnets[oid] = (net, c)
     for c in checkpoints:
         c = Path(c)
-        models = models_dir_for(Path(data_dirs[0])) if data_dirs else None
         est = load_estimator(c, models_dir=models, precision=config.precision)
         if not isinstance(est, TwoViewEstimator):
             raise ValueError(
@@ -243,7 +261,8 @@ def run_evaluation(
             )
         for oid in match:
             est, _ = estimators[oid]
-            res, pairs, idx = evaluate_split(est, d, config)
+            pvnet = pvnets[oid][0] if oid in pvnets else None
+            res, pairs, idx = evaluate_split(est, d, config, pvnet=pvnet)
             key = d.name if d.name not in per_split else f"{d.parent.name}/{d.name}"
             per_split.setdefault(key, []).extend(res)
             all_results.extend(res)
@@ -304,6 +323,11 @@ def run_evaluation(
             }
             for oid, (e, p) in estimators.items()
         ],
+        "pvnet_checkpoints": [
+            {"path": str(p), "sha256": sha256_file(p), "obj_id": oid,
+             "estimator_config": e.config.to_dict()}
+            for oid, (e, p) in pvnets.items()
+        ],  # fmt: skip
         "data": [str(Path(d).resolve()) for d in data_dirs],
         "seeds": {
             "vote_seed": config.seed,

@@ -29,6 +29,10 @@ class EstimatorConfig:
     """Depth (metres) at which the mask centroid is unprojected: the dataset's mean object depth."""
     num_keypoints: int = 9
     """N keypoints per object (8 FPS + centre), must match the object's keypoints."""
+    objective: str = "joint"
+    """"joint": the paper's two-view estimator (3D heads, the joint loss); "pvnet": the feature
+    network alone trained on PVNet's segmentation + vector-field loss, the monocular and
+    late-fusion baselines' own network (``estimator.baselines``; no 3D heads, no pose)."""
 
     feature_width: int = 16
     """Channels of the first ResNet stage (64 = ResNet-18)."""
@@ -139,6 +143,8 @@ class EstimatorConfig:
                 "kl_keypoint_reduction: expected 'mean' or 'sum', got "
                 f"{self.kl_keypoint_reduction!r}"
             )
+        if self.objective not in ("joint", "pvnet"):
+            raise ValueError(f"objective: expected 'joint' or 'pvnet', got {self.objective!r}")
         if self.feature_registration not in ("resized", "strided"):
             raise ValueError(
                 "feature_registration: expected 'resized' or 'strided', got "
@@ -253,6 +259,7 @@ class EstimatorConfig:
 
 
 LEGACY_DEFAULTS: dict[str, Any] = {
+    "objective": "joint",
     "kl_direction": "target_first",
     "kl_keypoint_reduction": "mean",
     "feature_registration": "resized",

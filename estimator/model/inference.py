@@ -217,6 +217,11 @@ def estimate(
     Raises:
         ValueError: naming the argument, on a bad image, K, T_query_ref or center.
     """
+    if model.config.objective != "joint":
+        raise ValueError(
+            f"model: a {model.config.objective!r} network has no pose head; wrap it in "
+            "estimator.baselines.MonocularBaseline or LateFusionBaseline"
+        )
     check_rgb("query.rgb", query.rgb)
     check_same_camera(query.K, np.asarray(ref.view.K, np.float64))
     if np.asarray(query.rgb).shape != np.asarray(ref.view.rgb).shape:

@@ -125,6 +125,9 @@ def joint_loss(
 ) -> LossTerms:
     """The paper's joint loss of both levels plus the segmentation and vector-field losses.
 
+    For ``config.objective == "pvnet"`` (no levels) only the per-view terms remain: PVNet's
+    own loss, segmentation BCE + vector-field smooth-L1, on both crops and the localisation.
+
     Per level: pose loss, smooth-L1 keypoint loss and KL to Gaussian heatmaps of
     ``sigma_cells * spacing``, the keypoint targets taken under the symmetry nearest to that
     level's prediction. Per view (crop): segmentation BCE and the vector-field smooth-L1
@@ -141,13 +144,15 @@ def joint_loss(
         LossTerms (scalars).
     """
     c = config
-    T_gt = targets.T_ref_obj.to(outputs.T_ref_obj.dtype)
+    T_gt = targets.T_ref_obj.to(outputs.K.dtype)
     B = T_gt.shape[0]
     kp_gt = geometry.transform_points(T_gt, keypoints_obj.to(T_gt.dtype).expand(B, -1, -1))
-    pose_c, kpt_c, kl_c = level_loss(
-        outputs.coarse, T_gt, c.coarse_sigma_cells, keypoints_obj, symmetries, c
-    )
     zero = kp_gt.new_zeros(())
+    pose_c = kpt_c = kl_c = zero
+    if outputs.coarse is not None:  # None: the "pvnet" objective (view losses only)
+        pose_c, kpt_c, kl_c = level_loss(
+            outputs.coarse, T_gt, c.coarse_sigma_cells, keypoints_obj, symmetries, c
+        )
     pose_f = kpt_f = kl_f = zero
     if outputs.fine is not None:
         pose_f, kpt_f, kl_f = level_loss(

@@ -84,15 +84,20 @@ class TwoViewEstimator(nn.Module):
             full_channels=config.full_channels,
         )
         per_view = config.full_channels + config.quarter_channels + 1  # features + mask
-        self.coarse_head = keypoints.KeypointHead(
-            2 * per_view, config.num_keypoints, config.head_hidden, config.coarse_head_layers
+        joint = config.objective == "joint"
+        self.coarse_head = (
+            keypoints.KeypointHead(
+                2 * per_view, config.num_keypoints, config.head_hidden, config.coarse_head_layers
+            )
+            if joint
+            else None
         )
         self.fine_shape, self.fine_spacing = config.fine_grid(self.diameter)
         self.fine_head = (
             keypoints.KeypointHead(
                 2 * per_view, config.num_keypoints, config.head_hidden, config.fine_head_layers
             )
-            if config.use_fine
+            if config.use_fine and joint
             else None
         )
         for head in (self.coarse_head, self.fine_head):  # NDHWC: oneDNN's layout, no reorders
@@ -297,6 +302,11 @@ class TwoViewEstimator(nn.Module):
         """The 3D part of :meth:`forward` on already computed features (same arguments)."""
         B = K.shape[0]
         K_query = K if K_query is None else K_query
+        if self.config.objective == "pvnet":  # the feature network alone: no volume, no pose
+            center = self.initial_center(ref.seg_logits, K) if center_ref is None else center_ref
+            return EstimatorOutput(
+                ref, query, center, None, None, None, K, T_query_ref, K_query, loc
+            )  # fmt: skip
         eye = torch.eye(4, dtype=K.dtype, device=K.device).expand(B, 4, 4)
         views = [
             ([ref.full, ref.quarter, torch.sigmoid(ref.seg_logits)], K, eye),

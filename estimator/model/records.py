@@ -139,9 +139,9 @@ class EstimatorOutput(NamedTuple):
         ref: reference-view features.
         query: query-view features.
         center_ref: (B, 3) initial (coarse grid) centre, reference camera, metres.
-        coarse: the coarse level.
-        fine: the fine level, or None when ``config.use_fine`` is False.
-        T_ref_obj: (B, 4, 4) final object pose in the reference camera.
+        coarse: the coarse level (None for ``config.objective == "pvnet"``).
+        fine: the fine level, or None when ``config.use_fine`` is False (or for "pvnet").
+        T_ref_obj: (B, 4, 4) final object pose in the reference camera (None for "pvnet").
         K: (B, 3, 3) the reference crops' intrinsics (for the vector-field targets).
         T_query_ref: (B, 4, 4) the input relative pose.
         K_query: (B, 3, 3) the query crops' intrinsics.
@@ -151,9 +151,9 @@ class EstimatorOutput(NamedTuple):
     ref: ViewFeatures
     query: ViewFeatures
     center_ref: torch.Tensor
-    coarse: LevelOutput
+    coarse: LevelOutput | None
     fine: LevelOutput | None
-    T_ref_obj: torch.Tensor
+    T_ref_obj: torch.Tensor | None
     K: torch.Tensor
     T_query_ref: torch.Tensor
     K_query: torch.Tensor | None = None

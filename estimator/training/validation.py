@@ -1,7 +1,8 @@
 """Validation of the estimator during training: ADD(-S) < 0.1 d accuracy and mean losses.
 
 Only rank 0 validates; :func:`validate` runs the network on held-out pairs with the initial
-centre from the predicted mask (as at test time) and scores the coarse and the final poses.
+centre from the predicted mask (as at test time) and scores the coarse and the final poses;
+a "pvnet" objective network is scored by PVNet's voting + PnP on the reference crop.
 """
 
 from __future__ import annotations
@@ -37,6 +38,26 @@ class ValResult(NamedTuple):
     num_pairs: int
 
 
+def _pvnet_poses(model: TwoViewEstimator, out) -> np.ndarray:
+    """(B, 4, 4) PVNet poses of a batch (NaN where nothing is found).
+
+    Keypoints voted in each reference crop, then EPnP + iterative PnP through its intrinsics.
+    """
+    from estimator.baselines.pnp import monocular_pnp
+    from estimator.baselines.voting import vote_keypoints_2d
+
+    kp_obj = model.keypoints_obj.double().cpu().numpy()
+    K = out.K.double().cpu().numpy()
+    poses = np.full((len(K), 4, 4), np.nan)
+    for b in range(len(K)):
+        vote = vote_keypoints_2d(out.ref.seg_logits[b].float(), out.ref.vertex_field[b].float())
+        if vote.found:
+            pnp = monocular_pnp(vote.keypoints, kp_obj, K[b])
+            if pnp.found:
+                poses[b] = pnp.T_cam_obj
+    return poses
+
+
 @torch.no_grad()
 def validate(
     model: TwoViewEstimator, loader: DataLoader, device: torch.device, k: float = 0.1
@@ -68,8 +89,13 @@ def validate(
                 sums[name] = sums.get(name, 0.0) + float(v)
             n_batches += 1
             T_gt = tgt.T_ref_obj.double().cpu().numpy()
-            for T_est, dst in ((out.T_ref_obj, errs), (out.coarse.solver.T_ref_obj, errs_c)):
-                T_np = T_est.double().cpu().numpy()
+            if out.coarse is None:  # the "pvnet" objective: PVNet's voting + PnP on the crop
+                T_pvnet = _pvnet_poses(model, out)
+                levels = ((T_pvnet, errs), (T_pvnet, errs_c))
+            else:
+                levels = ((out.T_ref_obj, errs), (out.coarse.solver.T_ref_obj, errs_c))
+            for T_est, dst in levels:
+                T_np = T_est.double().cpu().numpy() if torch.is_tensor(T_est) else T_est
                 for b in range(len(T_gt)):
                     ok = np.all(np.isfinite(T_np[b]))
                     dst.append(scorer.error(T_np[b], T_gt[b]) if ok else float("inf"))

@@ -162,3 +162,36 @@ def test_corrupt_image_names_the_file_or_is_skipped_and_counted(setup, tmp_path)
     assert ds.num_skipped >= 1
     assert any("skipped" in str(x.message) for x in w)
     assert len(res) == 1  # pair (0, 1) is skipped, pair (1, 2) evaluated once
+
+
+def test_baselines_run_on_a_separate_pvnet(setup, tmp_path):
+    """``pvnet_checkpoints``: the baselines use that network (and say so), ours its own."""
+    import json
+
+    root, ckpt = setup
+    pv = TwoViewEstimator(EstimatorConfig.preset("tiny", objective="pvnet"), tiny_object())
+    pv_path = tmp_path / "pvnet.pt"
+    pv.save(pv_path)
+    cfg = EvalConfig(
+        methods=("monocular", "late_fusion_soft_ransac", "ours"), max_pairs=1,
+        num_hypotheses=16, num_hard_cases=0, progress=False,
+    )  # fmt: skip
+    rep = run_evaluation(
+        [ckpt], [root / "test"], tmp_path / "out", cfg, log=lambda s: None,
+        pvnet_checkpoints=[pv_path],
+    )  # fmt: skip
+    assert sorted({r.method for r in rep.results}) == sorted(cfg.methods)
+    from estimator.evaluation.methods import make_methods
+
+    est = TwoViewEstimator.load(ckpt)
+    methods = make_methods(est, cfg, pv)
+    assert methods["monocular"].estimator is pv
+    assert methods["late_fusion_soft_ransac"].estimator is pv
+    assert make_methods(est, cfg)["monocular"].estimator is est
+    with pytest.raises(ValueError, match="pvnet"):
+        make_methods(est, cfg, est)
+    summary = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert summary["pvnet_checkpoints"][0]["estimator_config"]["objective"] == "pvnet"
+    with pytest.raises(ValueError, match="not a PVNet"):
+        run_evaluation([ckpt], [root / "test"], tmp_path / "o2", cfg, log=lambda s: None,
+                       pvnet_checkpoints=[ckpt])  # fmt: skip

@@ -201,3 +201,34 @@ def test_torchrun_two_cpu_processes(tiny_root, tmp_path):
     assert ckpt["step"] == 3
     assert not any(k.startswith("module.") for k in ckpt["model"])
     TwoViewEstimator.load(out / "estimator.pt")
+
+
+def test_pvnet_objective_trains_the_feature_network_alone(tiny_root, tmp_path):
+    """The baselines' own network ("pvnet"): no 3D heads, PVNet's loss only, validated by
+    voting + PnP, exported like the estimator; it refuses to estimate a pose itself."""
+    from estimator.baselines import MonocularBaseline
+    from estimator.model import EstimatorConfig
+
+    cfg = _tiny_cfg(
+        tiny_root, tmp_path / "pvnet", estimator={"objective": "pvnet"}, geometric_augment={}
+    )
+    res = train(cfg)
+    assert res.final_step == 2 and res.last_val is not None and res.last_val.num_pairs == 1
+    assert 0.0 <= res.last_val.accuracy <= 1.0
+    losses = res.last_val.losses
+    assert losses["pose_coarse"] == losses["kl_fine"] == 0.0 and losses["vertex"] > 0
+    model = TwoViewEstimator.load(tmp_path / "pvnet" / "estimator.pt")
+    assert model.config.objective == "pvnet"
+    assert model.coarse_head is None and model.fine_head is None
+    joint = TwoViewEstimator(EstimatorConfig.preset("tiny"), model.object_model)
+    n_joint = sum(p.numel() for p in joint.parameters())
+    assert sum(p.numel() for p in model.parameters()) < n_joint
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (60, 80, 3), dtype=np.uint8)
+    K = np.array([[70.0, 0, 39.5], [0, 70.0, 29.5], [0, 0, 1]])
+    T = np.eye(4)
+    T[0, 3] = 0.1
+    with pytest.raises(ValueError, match="no pose head"):
+        model.predict(img, img, K, T)
+    est = MonocularBaseline(model).predict(img, img, K, T)  # the baseline wraps it
+    assert est.found in (True, False) and np.isfinite(est.T_ref_obj).all()
