@@ -20,6 +20,8 @@ Rows:
   geometric         per-view geometric augmentation (in-plane rotation, zoom, shift)
   registration      quarter features sampled on the stem's true grid ("strided")
   all               all of the above
+and any combination named with ``--combine NAME=change+change+...`` (e.g. the changes that
+won alone), trained and scored the same way.
 """
 
 from __future__ import annotations
@@ -57,11 +59,26 @@ def _merge(base: dict, *changes: dict) -> dict:
     return out
 
 
-def rows(centres_file: str) -> dict[str, dict]:
-    """Row name -> TrainConfig overrides (the baseline has none)."""
+def rows(centres_file: str, combine: list[str] = ()) -> dict[str, dict]:
+    """Row name -> TrainConfig overrides (the baseline has none).
+
+    Args:
+        centres_file: the measured centre errors of ``centres_measured``.
+        combine: extra rows ``NAME=change+change+...`` of names in :data:`CHANGES`.
+    """
     ch = dict(CHANGES)
     ch["centres_measured"] = {"roi_jitter_samples": centres_file}
-    return {"baseline": {}, **ch, "all": _merge({}, *ch.values())}
+    out = {"baseline": {}, **ch, "all": _merge({}, *ch.values())}
+    for spec in combine:
+        name, _, parts = spec.partition("=")
+        names = [p for p in parts.split("+") if p]
+        bad = sorted(set(names) - set(ch))
+        if not name or not names or bad or name in out:
+            raise SystemExit(
+                f"--combine {spec!r}: expected NEW_NAME=change+change with changes in {list(ch)}"
+            )
+        out[name] = _merge({}, *(ch[n] for n in names))
+    return out
 
 
 def _job(name: str, overrides: dict, args: argparse.Namespace) -> list[list[str]]:
@@ -179,11 +196,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--runs", default="runs/ablation")
     p.add_argument("--results", default="results/ablation")
     p.add_argument("--rows", nargs="+", default=None, help="a subset of the rows, in this order")
+    p.add_argument(
+        "--combine", nargs="*", default=[], help="extra rows NAME=change+change (see above)"
+    )
     p.add_argument("--parallel", type=int, default=2)
     p.add_argument("--table-only", action="store_true", help="only print the table")
     p.add_argument("--n-boot", type=int, default=2000)
     args = p.parse_args(argv)
-    all_rows = rows(args.centres)
+    all_rows = rows(args.centres, args.combine)
     names = args.rows or list(all_rows)
     unknown = sorted(set(names) - set(all_rows))
     if unknown:

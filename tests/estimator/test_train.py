@@ -232,3 +232,36 @@ def test_pvnet_objective_trains_the_feature_network_alone(tiny_root, tmp_path):
         model.predict(img, img, K, T)
     est = MonocularBaseline(model).predict(img, img, K, T)  # the baseline wraps it
     assert est.found in (True, False) and np.isfinite(est.T_ref_obj).all()
+
+
+def test_ablation_rows_are_valid_configs_that_differ_by_their_change():
+    """Every row of scripts/ablate_training.py is the shipped config plus its change only."""
+    import importlib.util
+    import json as _json
+
+    spec = importlib.util.spec_from_file_location("ablate", REPO / "scripts" / "ablate_training.py")
+    ablate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablate)
+    rows = ablate.rows(
+        str(REPO / "configs" / "centre_error_mug_val.json"), ["w=geometric+registration"]
+    )
+    base = load_config(REPO / "configs" / "estimator_fast.yaml")
+    args = type("A", (), {"config": str(REPO / "configs" / "estimator_fast.yaml"), "steps": 10,
+                          "runs": "/nonexistent/runs", "results": "/nonexistent/res",
+                          "data": ["x"]})()  # fmt: skip
+    cfgs = {}
+    for name, overrides in rows.items():
+        train_cmd = ablate._job(name, overrides, args)[0]
+        kv = dict(a.split("=", 1) for a in train_cmd[train_cmd.index(args.config) + 1 :])
+        cfgs[name] = load_config(args.config, {k: _json.loads(v) for k, v in kv.items()})
+    b = cfgs["baseline"]
+    assert b.estimator == base.estimator and b.steps == 10 and b.geometric_augment is None
+    assert cfgs["kl_paper"].estimator["kl_direction"] == "paper"
+    assert cfgs["registration"].estimator["feature_registration"] == "strided"
+    assert cfgs["geometric"].geometric() is not None and cfgs["geometric"].estimator == b.estimator
+    assert len(cfgs["centres_measured"].roi_jitter().samples) > 50
+    a = cfgs["all"]
+    assert a.estimator["fine_center_grad"] and a.geometric_augment == {} and a.roi_jitter_samples
+    w = cfgs["w"]
+    assert w.geometric_augment == {} and w.estimator["feature_registration"] == "strided"
+    assert "kl_direction" not in w.estimator
