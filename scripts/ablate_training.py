@@ -20,6 +20,9 @@ Rows:
   geometric         per-view geometric augmentation (in-plane rotation, zoom, shift)
   registration      quarter features sampled on the stem's true grid ("strided")
   all               all of the above
+  kl_paper_beta3    kl_paper with beta3 = 0.02: the paper gives no beta3, and its KL is ~60x
+                    the shipped KL's size (measured in the `all` run), so at beta3 = 1 it
+                    crowds out the pose terms; 0.02 brings it back to the shipped KL's size
 and any combination named with ``--combine NAME=change+change+...`` (e.g. the changes that
 won alone), trained and scored the same way.
 """
@@ -48,6 +51,14 @@ CHANGES: dict[str, dict] = {
 }
 
 
+VARIANTS: dict[str, dict] = {
+    "kl_paper_beta3": {
+        "estimator": {"kl_direction": "paper", "kl_keypoint_reduction": "sum", "beta3": 0.02}
+    },
+}
+"""Rows that vary a change (not part of ``all``)."""
+
+
 def _merge(base: dict, *changes: dict) -> dict:
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
     for ch in changes:
@@ -68,7 +79,7 @@ def rows(centres_file: str, combine: list[str] = ()) -> dict[str, dict]:
     """
     ch = dict(CHANGES)
     ch["centres_measured"] = {"roi_jitter_samples": centres_file}
-    out = {"baseline": {}, **ch, "all": _merge({}, *ch.values())}
+    out = {"baseline": {}, **ch, "all": _merge({}, *ch.values()), **VARIANTS}
     for spec in combine:
         name, _, parts = spec.partition("=")
         names = [p for p in parts.split("+") if p]

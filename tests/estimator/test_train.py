@@ -262,6 +262,7 @@ def test_ablation_rows_are_valid_configs_that_differ_by_their_change():
     assert len(cfgs["centres_measured"].roi_jitter().samples) > 50
     a = cfgs["all"]
     assert a.estimator["fine_center_grad"] and a.geometric_augment == {} and a.roi_jitter_samples
+    assert cfgs["kl_paper_beta3"].estimator["beta3"] == 0.02 and "beta3" not in a.estimator
     w = cfgs["w"]
     assert w.geometric_augment == {} and w.estimator["feature_registration"] == "strided"
     assert "kl_direction" not in w.estimator
