@@ -108,7 +108,32 @@ def _stage(c_in: int, c_out: int, blocks: int, stride: int, dilation: int) -> nn
 
 
 def _upsample_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Bilinear resize to ``ref``'s size (the models before issue 19).
+
+    For a 2x step, output pixel j samples ``x`` at ``(j + 0.5) / 2 - 0.5``: a quarter of an
+    input pixel off the stride-2 layers' grid.
+    """
     return F.interpolate(x, size=ref.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def _upsample_registered(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    """Bilinear 2x upsampling onto the grid of the stride-2 layers.
+
+    Output pixel j samples ``x`` at exactly ``j / 2`` (``x``'s pixel k lies over ``ref``'s
+    pixel 2k, as a stride-2 convolution with symmetric padding puts it); a map of ``ref``'s
+    size is returned as is.
+
+    ``align_corners=True`` to ``2 n - 1`` pixels is exactly that map; the last row/column, if
+    ``ref`` has one more, repeats the edge (what ``grid_sample``'s border padding would give).
+    """
+    (h, w), (H, W) = x.shape[-2:], ref.shape[-2:]
+    if (h, w) == (H, W):
+        return x
+    y = F.interpolate(x, size=(2 * h - 1, 2 * w - 1), mode="bilinear", align_corners=True)
+    pad_w, pad_h = W - (2 * w - 1), H - (2 * h - 1)
+    if pad_w > 0 or pad_h > 0:
+        y = F.pad(y, (0, max(pad_w, 0), 0, max(pad_h, 0)), mode="replicate")
+    return y[..., :H, :W]
 
 
 class FeatureNet(nn.Module):
@@ -122,6 +147,10 @@ class FeatureNet(nn.Module):
         output_stride: 8 (PVNet: stages 3 and 4 dilated) or 16 (stage 4 dilated).
         quarter_channels: C_q, channels of the quarter-resolution features.
         full_channels: C_f, channels of the half- and full-resolution decoder layers.
+        registered_upsampling: upsample the decoder onto the stride-2 layers' grid
+            (:func:`_upsample_registered`), so every map has an exact ``registration``;
+            False: ``F.interpolate(align_corners=False)`` (the models before issue 19, whose
+            quarter map mixes the skip path at input ``4j`` with the deep path at ``4j - 2``).
     """
 
     def __init__(
@@ -132,6 +161,7 @@ class FeatureNet(nn.Module):
         output_stride: int = 8,
         quarter_channels: int = 64,
         full_channels: int = 32,
+        registered_upsampling: bool = False,
     ):
         super().__init__()
         if output_stride not in (8, 16):
@@ -169,9 +199,14 @@ class FeatureNet(nn.Module):
         self.quarter_channels = quarter_channels
         # Where each map's pixels lie over the input: (stride, offset), pixel j over input
         # pixel stride * j + offset. The 7x7 stride-2 stem (padding 3) centres half-map pixel j
-        # on input 2j and the 3x3 stride-2 max-pool (padding 1) quarter pixel j on half 2j, so
-        # on input 4j; layer1 and conv4s keep that grid (stride 1, symmetric padding).
-        self.registration = {"full": (1.0, 0.0), "quarter": (4.0, 0.0)}
+        # on input 2j, the 3x3 stride-2 max-pool (padding 1) quarter pixel j on half 2j, so on
+        # input 4j, and every stride-2 block likewise; the registered upsampling keeps the
+        # decoder on that grid. Without it the quarter map has no single registration (None).
+        self.upsample = _upsample_registered if registered_upsampling else _upsample_to
+        self.registration = {
+            "full": (1.0, 0.0),
+            "quarter": (4.0, 0.0) if registered_upsampling else None,
+        }
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
@@ -196,13 +231,13 @@ class FeatureNet(nn.Module):
         x4s = self.layer1(self.pool(x2s))  # (B, w, H/4, W/4)
         x8s = self.layer2(x4s)  # (B, 2w, H/8, W/8)
         deep = self.fc(self.layer4(self.layer3(x8s)))  # (B, 4w, H/8 or H/16, ...)
-        y = self.conv8s(torch.cat([_upsample_to(deep, x8s), x8s], 1))  # (B, 2w, H/8, W/8)
-        quarter = self.conv4s(torch.cat([_upsample_to(y, x4s), x4s], 1))  # (B, C_q, H/4, W/4)
-        half = self.conv2s(torch.cat([_upsample_to(quarter, x2s), x2s], 1))  # (B, C_f, H/2, W/2)
+        y = self.conv8s(torch.cat([self.upsample(deep, x8s), x8s], 1))  # (B, 2w, H/8, W/8)
+        quarter = self.conv4s(torch.cat([self.upsample(y, x4s), x4s], 1))  # (B, C_q, H/4, W/4)
+        half = self.conv2s(torch.cat([self.upsample(quarter, x2s), x2s], 1))  # (B, C_f, H/2, W/2)
         # the image in the decoder's dtype: under bf16 autocast a float32 image would promote
         # the full-resolution concatenation to float32 (convraw casts its input to bf16 anyway)
         image = image.to(half.dtype)
-        full = self.convraw(torch.cat([_upsample_to(half, image), image], 1))  # (B, C_f, H, W)
+        full = self.convraw(torch.cat([self.upsample(half, image), image], 1))  # (B, C_f, H, W)
         return ViewFeatures(full, quarter, self.seg_head(full), self.vertex_head(full))
 
 

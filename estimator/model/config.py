@@ -70,9 +70,11 @@ class EstimatorConfig:
     fill_value: float = 0.0
     """Feature value of cells projecting outside an image or behind a camera."""
     feature_registration: str = "resized"
-    """How the volume samples the quarter-resolution features: "resized" (as if the map were
-    the image resized, ``scale_intrinsics``: 1.5 input pixels off the stem's true grid; the
-    models shipped before issue 19) or "strided" (the map's true grid,
+    """How the quarter-resolution features are registered: "resized" (the volume samples
+    them as if the map were the image resized, ``scale_intrinsics``: pixel j at input
+    4j + 1.5, while the stem puts its skip path at 4j and the decoder's upsampling its deep
+    path at 4j - 2; the models shipped before issue 19) or "strided" (the decoder upsamples
+    onto the stride-2 grid, so the map lies exactly at 4j, and the volume samples it there:
     ``FeatureNet.registration``)."""
     fine_center_grad: bool = False
     """Let the fine level's losses reach the coarse level through the fine grid's centre

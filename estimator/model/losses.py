@@ -75,7 +75,11 @@ def level_loss(
         (pose, keypoint, kl) scalars.
     """
     kp_gt = keypoint_targets(T_gt, level.keypoints, keypoints_obj, symmetries)  # (B, N, 3)
-    target = keypoints.gaussian_log_heatmap(level.cells, kp_gt, sigma_cells * level.spacing)
+    # the target around the truth on the level's cells, detached: with a gradient path into
+    # the fine grid's centre (``fine_center_grad``) the KL must not fall by moving its target
+    target = keypoints.gaussian_log_heatmap(
+        level.cells.detach(), kp_gt, sigma_cells * level.spacing
+    )
     kl = keypoints.kl_loss(
         level.log_probs, target, config.kl_direction, config.kl_keypoint_reduction
     )

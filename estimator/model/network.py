@@ -82,6 +82,7 @@ class TwoViewEstimator(nn.Module):
             output_stride=config.feature_output_stride,
             quarter_channels=config.quarter_channels,
             full_channels=config.full_channels,
+            registered_upsampling=config.feature_registration == "strided",
         )
         per_view = config.full_channels + config.quarter_channels + 1  # features + mask
         joint = config.objective == "joint"
@@ -232,7 +233,7 @@ class TwoViewEstimator(nn.Module):
         """
         if self.config.feature_registration == "resized":
             return None
-        reg = self.feature_net.registration
+        reg = self.feature_net.registration  # "strided": the registered decoder's exact grid
         return [reg["full"], reg["quarter"], reg["full"]]
 
     def _level(

@@ -27,6 +27,7 @@ import torch
 
 from estimator.io import atomic_write
 from estimator.model import EstimatorConfig, TwoViewEstimator
+from estimator.model.config import LEGACY_DEFAULTS
 from estimator.training.config import RESUME_MAY_DIFFER, TrainConfig
 
 __all__ = [
@@ -197,20 +198,22 @@ def _plain(v: Any) -> Any:
 def check_resume_compatible(
     ckpt: Mapping[str, Any], cfg: TrainConfig, est_cfg: EstimatorConfig
 ) -> None:
-    """Raise ``ValueError`` naming the fields where a checkpoint's configs differ from these."""
+    """Raise ``ValueError`` naming the fields where a checkpoint's configs differ from these.
+
+    A field the checkpoint's configs lack (written before the field existed) counts as its
+    value then: the TrainConfig field's default, the estimator's ``LEGACY_DEFAULTS``.
+    """
     if ckpt.get("format") != CKPT_FORMAT:
         raise ValueError(f"checkpoint: expected format {CKPT_FORMAT!r}, got {ckpt.get('format')!r}")
-    diff = _config_diff(ckpt["train_config"], cfg.to_dict(), RESUME_MAY_DIFFER)
-    ediff = _config_diff(ckpt["estimator_config"], est_cfg.to_dict())
+    now_train, now_est = cfg.to_dict(), est_cfg.to_dict()
+    saved_train = {**TrainConfig().to_dict(), **ckpt["train_config"]}
+    saved_est = {**EstimatorConfig().to_dict(), **LEGACY_DEFAULTS, **ckpt["estimator_config"]}
+    diff = _config_diff(saved_train, now_train, RESUME_MAY_DIFFER)
+    ediff = _config_diff(saved_est, now_est)
     if diff or ediff:
-        parts = [
-            f"{k}: saved {ckpt['train_config'].get(k)!r} vs now {cfg.to_dict().get(k)!r}"
-            for k in diff
-        ]
+        parts = [f"{k}: saved {saved_train.get(k)!r} vs now {now_train.get(k)!r}" for k in diff]
         parts += [
-            f"estimator.{k}: saved {ckpt['estimator_config'].get(k)!r} vs now "
-            f"{est_cfg.to_dict().get(k)!r}"
-            for k in ediff
+            f"estimator.{k}: saved {saved_est.get(k)!r} vs now {now_est.get(k)!r}" for k in ediff
         ]
         raise ValueError(
             "resume: the checkpoint's config differs from this run's: " + "; ".join(parts)

@@ -266,3 +266,26 @@ def test_ablation_rows_are_valid_configs_that_differ_by_their_change():
     w = cfgs["w"]
     assert w.geometric_augment == {} and w.estimator["feature_registration"] == "strided"
     assert "kl_direction" not in w.estimator
+
+
+def test_a_checkpoint_from_before_new_fields_still_resumes():
+    """A ``last.pt`` whose configs lack fields added later resumes when the run keeps their
+    old values, and still refuses a real change."""
+    from estimator.model import EstimatorConfig
+    from estimator.training.checkpoints import CKPT_FORMAT, check_resume_compatible
+
+    cfg = TrainConfig(data=("a",), steps=5)
+    est = EstimatorConfig.preset("fast")
+    train_d, est_d = cfg.to_dict(), est.to_dict()
+    for k in ("roi_jitter_samples", "geometric_augment"):
+        train_d.pop(k)
+    for k in ("feature_registration", "fine_center_grad", "objective"):
+        est_d.pop(k)
+    old = {"format": CKPT_FORMAT, "train_config": train_d, "estimator_config": est_d}
+    check_resume_compatible(old, cfg, est)  # the same run: no error
+    with pytest.raises(ValueError, match="feature_registration"):
+        check_resume_compatible(
+            old, cfg, EstimatorConfig.preset("fast", feature_registration="strided")
+        )
+    with pytest.raises(ValueError, match="geometric_augment"):
+        check_resume_compatible(old, TrainConfig(data=("a",), steps=5, geometric_augment={}), est)

@@ -170,7 +170,10 @@ def test_quarter_feature_at_a_known_input_pixel_is_sampled_back_there():
     from estimator.features import FeatureNet
     from estimator.geometry import unproject
 
-    net = FeatureNet(2, width=4, blocks=(1, 1, 1, 1), quarter_channels=4, full_channels=4).eval()
+    net = FeatureNet(
+        2, width=4, blocks=(1, 1, 1, 1), quarter_channels=4, full_channels=4,
+        registered_upsampling=True,
+    ).eval()  # fmt: skip
     with torch.no_grad():  # the stem conv passes its input's centre tap through (a delta)
         net.stem[0].weight.zero_()
         net.stem[0].weight[0, 0, 3, 3] = 1.0
@@ -209,3 +212,69 @@ def test_map_intrinsics_resized_matches_scale_intrinsics_and_rejects_bad_stride(
         map_intrinsics(K_img, IMAGE, (31, 26), (0.0, 0.0))
     with pytest.raises(ValueError, match="registration"):
         sample_view([torch.zeros(1, 1, 4, 4, dtype=F64)], K, IMAGE, EYE, _grid(), registration=[])
+
+
+def _mirror_symmetric_net(registered: bool):
+    """A FeatureNet whose kernels are all mirror-symmetric (constant), BatchNorm the identity."""
+    from torch import nn
+
+    from estimator.features import FeatureNet
+
+    net = FeatureNet(
+        2, width=4, blocks=(1, 1, 1, 1), quarter_channels=4, full_channels=4,
+        registered_upsampling=registered,
+    ).eval()  # fmt: skip
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, nn.Conv2d):
+                m.weight.fill_(1.0 / m.weight[0].numel())
+                if m.bias is not None:
+                    m.bias.zero_()
+    return net
+
+
+def test_the_whole_network_keeps_a_feature_at_its_input_pixel():
+    """Full forward pass, an impulse at the centre of a 65 x 65 image (input pixel 32, quarter
+    pixel 8): with mirror-symmetric kernels the registered decoder's quarter and full maps are
+    mirror-symmetric about that pixel, so the feature lies exactly over it, and the volume
+    samples it back there through ``registration``. (At these odd sizes the legacy decoder
+    is exact at the centre too; its offset shows at even sizes, the next test.)"""
+    from estimator.geometry import unproject
+
+    img = torch.zeros(1, 3, 65, 65)
+    img[0, :, 32, 32] = 1.0
+    for registered in (True, False):  # both are symmetric here; only one is registered
+        net = _mirror_symmetric_net(registered)
+        with torch.no_grad():
+            f = net(img)
+        q, full = f.quarter[:, :1].double(), f.full[:, :1].double()
+        assert q.shape[-2:] == (17, 17)
+        for m in (q, full):
+            asym = max(float((m - m.flip(-1)).abs().max()), float((m - m.flip(-2)).abs().max()))
+            assert asym < 1e-6 * float(m.abs().max())
+    assert net.registration["quarter"] is None  # the legacy decoder has no single grid
+    net = _mirror_symmetric_net(True)
+    with torch.no_grad():
+        q = net(img).quarter[:, :1].double()
+    K_img = torch.tensor([[50.0, 0.0, 32.0], [0.0, 50.0, 32.0], [0.0, 0.0, 1.0]], dtype=F64)[None]
+    X = unproject(
+        torch.tensor([[[32.0, 32.0]]], dtype=F64), torch.tensor([[0.4]], dtype=F64), K_img
+    )
+    cells = X.view(1, 1, 1, 1, 3)
+    reg = [net.registration["quarter"]]
+    back = float(sample_view([q], K_img, (65, 65), EYE, cells, registration=reg).squeeze())
+    assert back == pytest.approx(float(q[0, 0, 8, 8]), rel=1e-9)
+
+
+def test_registered_upsampling_puts_pixel_k_at_2k_and_the_legacy_one_a_quarter_off():
+    from estimator.features import _upsample_registered, _upsample_to
+
+    x = torch.arange(20, dtype=F64).view(1, 1, 1, 20).expand(1, 1, 15, 20)  # value = column k
+    ref = torch.zeros(1, 1, 30, 40, dtype=F64)
+    reg, old = _upsample_registered(x, ref), _upsample_to(x, ref)
+    j = torch.arange(40, dtype=F64)
+    assert reg.shape == old.shape == (1, 1, 30, 40)
+    assert torch.allclose(reg[0, 0, 0, :39], j[:39] / 2)  # output j samples x at j / 2
+    assert float(reg[0, 0, 0, 39]) == 19.0  # the last column repeats the edge
+    assert torch.allclose(old[0, 0, 0, 1:39], j[1:39] / 2 - 0.25)  # legacy: a quarter off
+    assert _upsample_registered(x, x) is x
