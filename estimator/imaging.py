@@ -206,7 +206,7 @@ def crop_with_K(
         )  # fmt: skip
         return crop, K_crop
     R = np.asarray(rotation, np.float64)
-    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+    if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise ValueError(f"rotation: expected a (3, 3) rotation matrix, got {R.tolist()}")
     M = K_crop @ R @ np.linalg.inv(K)  # image pixels -> pixels of the turned camera's crop
     crop = cv2.warpPerspective(

@@ -113,9 +113,14 @@ class RoiJitter:
     samples: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        arr = np.asarray(self.samples, np.float64).reshape(-1, 3) if self.samples else None
-        if arr is not None and not (np.isfinite(arr).all() and (arr[:, 2] > 0).all()):
-            raise ValueError("samples: expected finite (du, dv, depth_ratio) with depth_ratio > 0")
+        if self.samples:
+            if any(len(s) != 3 for s in self.samples):
+                raise ValueError("samples: expected (du, dv, depth_ratio) triples")
+            arr = np.asarray(self.samples, np.float64)
+            if not (np.isfinite(arr).all() and (arr[:, 2] > 0).all()):
+                raise ValueError(
+                    "samples: expected finite (du, dv, depth_ratio) with depth_ratio > 0"
+                )
         lo, hi = self.depth_scale
         if not (self.shift >= 0 and 0 < lo <= hi):
             raise ValueError(

@@ -61,7 +61,8 @@ def centre_errors(
     metas = [m for s in scenes for m in bop.read_scene_meta(s, obj_id) if m.T_cam_obj is not None]
     if not metas:
         raise ValueError(f"roots: no view of obj_id {obj_id} with a pose under {list(roots)}")
-    metas = metas[:: max(1, len(metas) // max_views)]
+    if len(metas) > max_views:  # evenly spaced, at most max_views
+        metas = [metas[i] for i in np.linspace(0, len(metas) - 1, max_views).round().astype(int)]
     spec = model.roi_spec
     c_obj = model.keypoints_obj[-1].double().cpu().numpy()[None]  # (1, 3) object centre
     shift, ratio, err_test, err_train = [], [], [], []

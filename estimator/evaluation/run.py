@@ -245,6 +245,9 @@ def run_evaluation(
                 f"checkpoints: two checkpoints for obj_id {oid}: {estimators[oid][1]}, {c}"
             )
         estimators[oid] = (est, c)
+    unused = sorted(set(pvnets) - set(estimators))
+    if unused:
+        raise ValueError(f"pvnet_checkpoints: no estimator checkpoint for obj_ids {unused}")
     all_results: list[PairResult] = []
     per_split: dict[str, list[PairResult]] = {}
     hard: list[HardCase] = []

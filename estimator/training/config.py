@@ -142,6 +142,8 @@ class TrainConfig:
                 f"preset: expected one of {EstimatorConfig.PRESETS}, got {self.preset!r}"
             )
         if self.roi_jitter_samples:
+            if not self.roi:
+                raise ValueError("roi_jitter_samples: jitters the RoI centre; expected roi: true")
             self.roi_jitter()  # a clear error on a missing or malformed file now
         if self.geometric_augment is not None:
             object.__setattr__(self, "geometric_augment", dict(self.geometric_augment))
@@ -167,7 +169,12 @@ class TrainConfig:
                 f"roi_jitter_samples: expected a JSON with 'samples' from "
                 f"scripts/measure_centre_error.py --json at {path} ({e})"
             ) from e
-        return RoiJitter(samples=tuple(tuple(float(x) for x in s) for s in samples))
+        if not isinstance(samples, list) or not samples:
+            raise ValueError(f"roi_jitter_samples: {path} holds no samples")
+        try:
+            return RoiJitter(samples=tuple(tuple(float(x) for x in s) for s in samples))
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"roi_jitter_samples: {path}: {e}") from e
 
     def geometric(self) -> GeometricAugment | None:
         """The run's ``GeometricAugment`` (None without ``geometric_augment``)."""

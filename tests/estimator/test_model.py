@@ -248,13 +248,21 @@ def test_feature_registration_changes_only_the_quarter_sampling(box):
         EstimatorConfig(feature_registration="bilinear")
 
 
-def test_config_from_an_old_file_keeps_its_training_choices():
+def test_config_from_an_old_file_keeps_its_training_choices(monkeypatch):
+    from estimator.model import config as config_module
+
+    new = ("kl_direction", "kl_keypoint_reduction", "feature_registration", "fine_center_grad")
     d = EstimatorConfig.preset("fast").to_dict()
-    for k in ("kl_direction", "kl_keypoint_reduction", "feature_registration", "fine_center_grad"):
+    for k in (*new, "objective"):
         d.pop(k)
     old = EstimatorConfig.from_dict(d)
     assert (old.kl_direction, old.kl_keypoint_reduction) == ("target_first", "mean")
     assert old.feature_registration == "resized" and old.fine_center_grad is False
+    assert old.objective == "joint"
+    # the missing fields come from LEGACY_DEFAULTS, not from the current defaults
+    monkeypatch.setitem(config_module.LEGACY_DEFAULTS, "feature_registration", "strided")
+    assert EstimatorConfig.from_dict(d).feature_registration == "strided"
+    assert EstimatorConfig().feature_registration == "resized"
 
 
 @pytest.mark.parametrize("override", [{"use_fine": False}, {"solver": "svd"}])

@@ -231,3 +231,13 @@ def test_jitter_from_measured_samples_and_suggested_ranges(tmp_path):
     assert TrainConfig(roi_jitter_samples=str(path)).roi_jitter().samples == ((0.1, -0.2, 0.9),)
     with pytest.raises(ValueError, match="roi_jitter_samples"):
         TrainConfig(roi_jitter_samples=str(tmp_path / "missing.json"))
+    with pytest.raises(ValueError, match="roi_jitter_samples"):
+        TrainConfig(roi_jitter_samples=str(path), roi=False)
+    path.write_text('{"samples": [[0.1, -0.2]]}')
+    with pytest.raises(ValueError, match="triples"):
+        TrainConfig(roi_jitter_samples=str(path))
+    path.write_text('{"samples": []}')
+    with pytest.raises(ValueError, match="no samples"):
+        TrainConfig(roi_jitter_samples=str(path))
+    with pytest.raises(ValueError, match="rotation"):  # a reflection is not a camera turn
+        crop_with_K(np.zeros((8, 8, 3), np.uint8), K, (0, 0, 4, 4), (4, 4), np.diag([1.0, 1, -1]))
