@@ -23,6 +23,9 @@ Rows:
   kl_paper_beta3    kl_paper with beta3 = 0.02: the paper gives no beta3, and its KL is ~60x
                     the shipped KL's size (measured in the `all` run), so at beta3 = 1 it
                     crowds out the pose terms; 0.02 brings it back to the shipped KL's size
+  baseline_seed1    the baseline with seed 1 (init, data order, augmentation): how far two
+                    trainings of the same config land apart, which the intervals over test
+                    scenes do not include
 and any combination named with ``--combine NAME=change+change+...`` (e.g. the changes that
 won alone), trained and scored the same way.
 """
@@ -55,6 +58,7 @@ VARIANTS: dict[str, dict] = {
     "kl_paper_beta3": {
         "estimator": {"kl_direction": "paper", "kl_keypoint_reduction": "sum", "beta3": 0.02}
     },
+    "baseline_seed1": {"seed": 1},
 }
 """Rows that vary a change (not part of ``all``)."""
 
