@@ -95,10 +95,11 @@ class EstimatorConfig:
     """Weight of the KL heatmap loss (per level)."""
     kl_direction: str = "target_first"
     """KL heatmap loss: "target_first" ``D_KL(Q^k || Q^v)`` or "paper" ``D_KL(Q^v || Q^k)``
-    (``keypoints.kl_loss``); the shipped models were trained with "target_first" (the
-    ablation of issue 19 decides)."""
+    (``keypoints.kl_loss``). The shipped models use "target_first": in issue 19's ablation
+    the paper's direction did not train (1 % against 36 % ADD(-S) < 0.1 d at 2500 steps,
+    also with ``beta3`` rescaled to 0.02; README)."""
     kl_keypoint_reduction: str = "mean"
-    """The KL over the N keypoints: "mean" (shipped models) or "sum" (the paper)."""
+    """The KL over the N keypoints: "mean" (the shipped models) or "sum" (the paper)."""
     alpha: float = 0.1
     """Weight of the rotation term ``|R_hat R^T - I|_F`` inside the pose loss."""
     keypoint_l1_beta: float = 0.01
