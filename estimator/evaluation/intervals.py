@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Interval", "bootstrap_mean", "paired_difference"]
+__all__ = ["Interval", "bootstrap_mean", "mean_over_strata", "paired_difference"]
 
 
 class Interval(NamedTuple):
@@ -112,3 +112,54 @@ def paired_difference(
     if a.shape != b.shape:
         raise ValueError(f"b: expected the shape of a {a.shape}, got {b.shape}")
     return bootstrap_mean(a - b, groups, n_boot, seed, level)
+
+
+def mean_over_strata(
+    values: Sequence[float] | np.ndarray,
+    groups: Sequence,
+    strata: Sequence,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> Interval:
+    """The mean over strata of each stratum's mean, with a stratified bootstrap interval.
+
+    Table I's "mean over objects": each object (stratum) counts once, whatever its number of
+    pairs; the bootstrap resamples the groups (scenes) within each stratum independently.
+
+    Args:
+        values: (n,) per-pair values.
+        groups: (n,) group labels (scenes), nested in the strata.
+        strata: (n,) stratum labels (objects).
+        n_boot: bootstrap resamples.
+        seed: the resampling seed.
+        level: coverage of the interval.
+
+    Returns:
+        Interval of the mean of the strata's means (``groups``: the number of groups).
+
+    Example:
+        >>> iv = mean_over_strata([1, 1, 1, 0], ["a", "b", "c", "c"], ["x", "x", "y", "y"])
+        >>> iv.value  # (mean of x = 1.0 + mean of y = 0.5) / 2
+        0.75
+    """
+    values = np.asarray(values, np.float64)
+    keys = np.asarray([str(s) for s in strata])
+    if keys.shape != values.shape:
+        raise ValueError(f"strata: expected {values.shape[0]} labels, got {keys.shape[0]}")
+    groups = list(groups)
+    if len(groups) != values.size:
+        raise ValueError(f"groups: expected {values.size} labels, got {len(groups)}")
+    rng = np.random.default_rng(seed)
+    point, boots, n_groups = [], [], 0
+    for s in np.unique(keys):
+        sel = np.nonzero(keys == s)[0]
+        sums, counts = _grouped(values[sel], [groups[i] for i in sel])
+        idx = rng.integers(0, len(sums), (n_boot, len(sums)))  # (n_boot, G_s)
+        boots.append(sums[idx].sum(1) / counts[idx].sum(1))  # (n_boot,)
+        point.append(values[sel].mean())
+        n_groups += len(sums)
+    means = np.mean(boots, axis=0)  # (n_boot,)
+    a = (1.0 - level) / 2.0
+    lo, hi = np.quantile(means, [a, 1.0 - a])
+    return Interval(float(np.mean(point)), float(lo), float(hi), int(values.size), n_groups)

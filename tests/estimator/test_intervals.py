@@ -53,3 +53,25 @@ def test_compare_matches_pairs_across_evaluations():
     assert rows[-1].diff.value == pytest.approx(2 / 3) and rows[-1].diff.groups == 3
     with pytest.raises(ValueError, match="no pairs shared"):
         compare(a, b, method_b="other")
+
+
+def test_mean_over_strata_weighs_each_object_once():
+    from estimator.evaluation.intervals import mean_over_strata
+
+    rng = np.random.default_rng(0)
+    # object x: 10 scenes x 9 pairs at 90 %; object y: 40 scenes x 9 pairs at 30 %
+    vx = (rng.random(90) < 0.9).astype(float)
+    vy = (rng.random(360) < 0.3).astype(float)
+    values = np.concatenate([vx, vy])
+    groups = [f"x{i // 9}" for i in range(90)] + [f"y{i // 9}" for i in range(360)]
+    strata = ["x"] * 90 + ["y"] * 360
+    iv = mean_over_strata(values, groups, strata)
+    assert iv.value == pytest.approx(0.5 * (vx.mean() + vy.mean()))
+    assert iv.value > values.mean() + 0.1  # not the pooled mean, which y dominates
+    assert iv.low < iv.value < iv.high and iv.groups == 50
+    one = mean_over_strata(vx, groups[:90], strata[:90])  # one stratum: the grouped bootstrap
+    base = bootstrap_mean(vx, groups[:90])
+    assert one.value == base.value
+    assert one.high - one.low == pytest.approx(base.high - base.low, abs=0.03)
+    with pytest.raises(ValueError, match="strata"):
+        mean_over_strata(values, groups, strata[:-1])
