@@ -19,14 +19,9 @@ from __future__ import annotations
 
 import argparse
 
-from estimator.evaluation.compare import load_per_pair
+from estimator.evaluation.compare import load_per_pair, pair_key
 from estimator.evaluation.intervals import bootstrap_mean, mean_over_strata
 from estimator.evaluation.methods import METHODS
-
-
-def _key(r: dict) -> tuple:
-    return (r.get("dataset", ""), r["split"], r["obj_id"], r["scene_id"], r["im_id"],
-            r["im_id_query"])  # fmt: skip
 
 
 def _cell(sel: list[dict], n_boot: int, strata: bool) -> str:
@@ -38,8 +33,8 @@ def _cell(sel: list[dict], n_boot: int, strata: bool) -> str:
 
 
 def _diff(sel_a: list[dict], sel_b: list[dict], n_boot: int, strata: bool) -> str:
-    b = {_key(r): r for r in sel_b}
-    pairs = [(r, b[_key(r)]) for r in sel_a if _key(r) in b]
+    b = {pair_key(r): r for r in sel_b}
+    pairs = [(r, b[pair_key(r)]) for r in sel_a if pair_key(r) in b]
     if not pairs:
         return "-"
     d = [float(ra["success"]) - float(rb["success"]) for ra, rb in pairs]

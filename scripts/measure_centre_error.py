@@ -15,6 +15,7 @@ test split that scores the model.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -35,8 +36,6 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--json", default=None, help="also write the figures here")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    from pathlib import Path
-
     model = load_estimator(args.estimator, models_dir=models_dir_for(Path(args.data[0])))
     e = centre_errors(model, args.data, args.obj_id, args.max_views)
     q = [0.05, 0.25, 0.5, 0.75, 0.95]

@@ -17,8 +17,8 @@ from typing import NamedTuple
 import numpy as np
 
 from estimator import bop, roi
-from estimator.geometry import project, transform_points
-from estimator.imaging import resize_mask, resize_with_K
+from estimator.geometry import project, scale_intrinsics, transform_points
+from estimator.imaging import resize_mask
 
 __all__ = ["CentreErrors", "centre_errors", "suggest_jitter"]
 
@@ -71,7 +71,8 @@ def centre_errors(
         view = bop.load_view(meta, load_depth=False)
         if view.mask_visib is None or not view.mask_visib.any():
             continue
-        _, K_s = resize_with_K(view.rgb, view.K, model.image_size)
+        h, w = view.rgb.shape[:2]
+        K_s = scale_intrinsics(view.K, model.image_size[0] / w, model.image_size[1] / h)
         true = roi.mask_region(resize_mask(view.mask_visib, model.image_size))
         if true is None:
             continue

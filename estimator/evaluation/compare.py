@@ -18,7 +18,7 @@ import numpy as np
 
 from estimator.evaluation.intervals import Interval, bootstrap_mean, paired_difference
 
-__all__ = ["Comparison", "compare", "load_per_pair"]
+__all__ = ["Comparison", "compare", "load_per_pair", "pair_key"]
 
 
 class Comparison(NamedTuple):
@@ -44,7 +44,8 @@ def load_per_pair(path: str | os.PathLike) -> list[dict[str, Any]]:
     return json.loads(Path(path).read_text())["per_pair"]
 
 
-def _key(r: Mapping[str, Any]) -> tuple:
+def pair_key(r: Mapping[str, Any]) -> tuple:
+    """What identifies a pair across evaluations: dataset, split, object, scene, both views."""
     return (
         r.get("dataset", ""), r["split"], r["obj_id"], r["scene_id"], r["im_id"], r["im_id_query"]
     )  # fmt: skip
@@ -69,8 +70,8 @@ def compare(
     Returns:
         One Comparison per ``dataset/split``, then ``"all"``.
     """
-    a = {_key(r): r for r in per_pair_a if r["method"] == method_a}
-    b = {_key(r): r for r in per_pair_b if r["method"] == method_b}
+    a = {pair_key(r): r for r in per_pair_a if r["method"] == method_a}
+    b = {pair_key(r): r for r in per_pair_b if r["method"] == method_b}
     shared = sorted(set(a) & set(b))
     if not shared:
         raise ValueError(

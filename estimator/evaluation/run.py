@@ -217,34 +217,30 @@ def run_evaluation(
     config = EvalConfig() if config is None else config
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    estimators: dict[int, tuple[TwoViewEstimator, Path]] = {}
     models = models_dir_for(Path(data_dirs[0])) if data_dirs else None
-    pvnets: dict[int, tuple[TwoViewEstimator, Path]] = {}
-    for c in pvnet_checkpoints:
-        c = Path(c)
-        net = load_estimator(c, models_dir=models, precision=config.precision)
-        if not isinstance(net, TwoViewEstimator) or net.config.objective != "pvnet":
-            raise ValueError(f"pvnet_checkpoints: {c} is not a PVNet (objective 'pvnet')")
-        oid = int(net.object_model.obj_id)
-        if oid in pvnets:
-            raise ValueError(
-                f"pvnet_checkpoints: two PVNets for obj_id {oid}: {pvnets[oid][1]}, {c}"
-            )
-        pvnets[oid] = (net, c)
-    for c in checkpoints:
-        c = Path(c)
-        est = load_estimator(c, models_dir=models, precision=config.precision)
-        if not isinstance(est, TwoViewEstimator):
-            raise ValueError(
-                f"checkpoints: {c} is not a two-view estimator ({type(est).__name__}); "
-                "the evaluation's methods are built around one"
-            )
-        oid = int(est.object_model.obj_id)
-        if oid in estimators:
-            raise ValueError(
-                f"checkpoints: two checkpoints for obj_id {oid}: {estimators[oid][1]}, {c}"
-            )
-        estimators[oid] = (est, c)
+
+    def by_object(paths: Sequence[str | Path], arg: str, is_kind, kind: str, noun: str) -> dict:
+        """``{obj_id: (network, path)}``, one file per object, each of the expected kind."""
+        found: dict[int, tuple[TwoViewEstimator, Path]] = {}
+        for c in map(Path, paths):
+            net = load_estimator(c, models_dir=models, precision=config.precision)
+            if not is_kind(net):
+                raise ValueError(f"{arg}: {c} is not {kind} ({type(net).__name__})")
+            oid = int(net.object_model.obj_id)
+            if oid in found:
+                raise ValueError(f"{arg}: two {noun} for obj_id {oid}: {found[oid][1]}, {c}")
+            found[oid] = (net, c)
+        return found
+
+    pvnets = by_object(
+        pvnet_checkpoints, "pvnet_checkpoints",
+        lambda n: isinstance(n, TwoViewEstimator) and n.config.objective == "pvnet",
+        "a PVNet (objective 'pvnet')", "PVNets",
+    )  # fmt: skip
+    estimators = by_object(
+        checkpoints, "checkpoints", lambda n: isinstance(n, TwoViewEstimator),
+        "a two-view estimator (the evaluation's methods are built around one)", "checkpoints",
+    )  # fmt: skip
     unused = sorted(set(pvnets) - set(estimators))
     if unused:
         raise ValueError(f"pvnet_checkpoints: no estimator checkpoint for obj_ids {unused}")
@@ -327,8 +323,12 @@ def run_evaluation(
             for oid, (e, p) in estimators.items()
         ],
         "pvnet_checkpoints": [
-            {"path": str(p), "sha256": sha256_file(p), "obj_id": oid,
-             "estimator_config": e.config.to_dict()}
+            {
+                "path": str(p),
+                "sha256": sha256_file(p),
+                "obj_id": oid,
+                "estimator_config": e.config.to_dict(),
+            }
             for oid, (e, p) in pvnets.items()
         ],  # fmt: skip
         "data": [str(Path(d).resolve()) for d in data_dirs],

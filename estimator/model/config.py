@@ -11,10 +11,20 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
+from estimator.keypoints import KL_DIRECTIONS
 from estimator.roi import RoiSpec
 from estimator.solver import GAMMA1, GAMMA2
 
 __all__ = ["EstimatorConfig"]
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "kl_direction": KL_DIRECTIONS,
+    "kl_keypoint_reduction": ("mean", "sum"),
+    "objective": ("joint", "pvnet"),
+    "feature_registration": ("resized", "strided"),
+    "solver": ("soft_ransac", "svd"),
+}
+"""The string fields and the values each may take (checked in ``__post_init__``)."""
 
 
 @dataclass(frozen=True)
@@ -137,24 +147,10 @@ class EstimatorConfig:
                 "fine_shape, fine_spacing: expected exactly one to be None, got "
                 f"{self.fine_shape}, {self.fine_spacing}"
             )
-        if self.kl_direction not in ("target_first", "paper"):
-            raise ValueError(
-                f"kl_direction: expected 'target_first' or 'paper', got {self.kl_direction!r}"
-            )
-        if self.kl_keypoint_reduction not in ("mean", "sum"):
-            raise ValueError(
-                "kl_keypoint_reduction: expected 'mean' or 'sum', got "
-                f"{self.kl_keypoint_reduction!r}"
-            )
-        if self.objective not in ("joint", "pvnet"):
-            raise ValueError(f"objective: expected 'joint' or 'pvnet', got {self.objective!r}")
-        if self.feature_registration not in ("resized", "strided"):
-            raise ValueError(
-                "feature_registration: expected 'resized' or 'strided', got "
-                f"{self.feature_registration!r}"
-            )
-        if self.solver not in ("soft_ransac", "svd"):
-            raise ValueError(f"solver: expected 'soft_ransac' or 'svd', got {self.solver!r}")
+        for name, allowed in _CHOICES.items():
+            if getattr(self, name) not in allowed:
+                options = " or ".join(repr(a) for a in allowed)
+                raise ValueError(f"{name}: expected {options}, got {getattr(self, name)!r}")
         if len(self.depth_limits) != 2 or not 0 < self.depth_limits[0] < self.depth_limits[1]:
             raise ValueError(f"depth_limits: expected 0 < min < max, got {self.depth_limits}")
         if not (self.roi_scale > 0 and self.size_depth_factor > 0 and 0 <= self.depth_rel_err < 1):
