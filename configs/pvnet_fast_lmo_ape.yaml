@@ -5,7 +5,7 @@
 # run on it: scripts/evaluate_estimator.py --checkpoint <ours> --pvnet <this run's estimator.pt>.
 # Data: as in configs/estimator_fast_lmo_ape.yaml. Train (resumable):
 #   .venv/bin/python scripts/train_estimator.py --config configs/pvnet_fast_lmo_ape.yaml [--resume]
-# bf16, batch 4, 1 torch thread: 0.27 s per step alone (measured), 14000 steps ~65-75 min.
+# bf16, batch 4, 1 torch thread: 0.27 s per step alone (measured), 12000 steps ~55-62 min.
 data: [data/lmo-ape-wild/train, data/lmo-ape-wild/train_occluded]
 val_data: [data/lmo-ape-wild/val]
 val_scenes: 0
@@ -17,11 +17,11 @@ preset: fast
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
 estimator: {objective: pvnet}   # the feature network alone, PVNet's own loss (no 3D heads)
-steps: 14000            # >= the two-view model's wall time: ~0.27-0.31 s per step vs 0.46-0.53
+steps: 12000            # >= the two-view model's wall time (ape: 3126 s): ~0.27-0.31 s per step vs 0.46-0.53
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
-warmup_steps: 14000            # >= the two-view model's wall time: ~0.27-0.31 s per step vs 0.46-0.53
+warmup_steps: 100
 min_lr_ratio: 0.05
 grad_clip: 5.0
 roi: true               # crops around the object, the initial centre drawn as at test time

@@ -17,7 +17,14 @@ from estimator.evaluation.tables import group, methods_in
 from estimator.geometry import project, transform_points
 from estimator.io import atomic_write
 
-__all__ = ["HardCase", "binned_accuracy", "hard_cases", "plot_accuracy_vs", "plot_hard_cases"]
+__all__ = [
+    "HardCase",
+    "binned_accuracy",
+    "hard_cases",
+    "plot_accuracy_vs",
+    "plot_hard_cases",
+    "save_figure",
+]
 
 
 def binned_accuracy(
@@ -66,10 +73,10 @@ def plot_accuracy_vs(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    return _save_fig(fig, Path(path))
+    return save_figure(fig, Path(path))
 
 
-def _save_fig(fig: Any, path: Path) -> Path:
+def save_figure(fig: Any, path: Path) -> Path:
     """Write a figure as PNG atomically and close it."""
     import matplotlib.pyplot as plt
 
@@ -144,7 +151,7 @@ def plot_hard_cases(cases: Sequence[HardCase], points_obj: np.ndarray, path: str
             elif j > 1:
                 ax.text(2, 10, "not found", color="red", fontsize=6)
     fig.tight_layout()
-    return _save_fig(fig, Path(path))
+    return save_figure(fig, Path(path))
 
 
 def hard_cases(

@@ -1,0 +1,41 @@
+# PVNet as its own model for the LM-O driller mesh (issue 15): the same feature network, data, RoI crops,
+# augmentation, schedule and loop as the two-view estimator, trained on PVNet's loss only
+# (segmentation BCE + vector-field smooth-L1 on both crops, and the localisation's BCE);
+# validated by voting + EPnP on the reference crops. The monocular and late-fusion baselines
+# run on it: scripts/evaluate_estimator.py --checkpoint <ours> --pvnet <this run's estimator.pt>.
+# Data: as in configs/estimator_fast_lmo_ape.yaml. Train (resumable):
+#   .venv/bin/python scripts/train_estimator.py --config configs/pvnet_fast_lmo_ape.yaml [--resume]
+# bf16, batch 4, 1 torch thread: 0.27 s per step alone (measured), 12000 steps ~55-62 min.
+data: [data/lmo-driller-wild/train, data/lmo-driller-wild/train_occluded]
+val_data: [data/lmo-driller-wild/val]
+val_scenes: 0
+val_max_pairs: 180      # 20 held-out scenes x 9 pairs (32 pairs picked bad checkpoints, issue 19)
+models_dir: ""          # data/lmo-driller-wild/models
+obj_id: 8
+preset: fast
+# the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); prior_depth = the training pairs'
+# mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
+# on the training data.
+estimator: {objective: pvnet}   # the feature network alone, PVNet's own loss (no 3D heads)
+steps: 12000            # >= the two-view model's wall time (6000 steps, ~50 min): ~0.27-0.31 s per step vs 0.46-0.53
+batch_size: 4
+lr: 0.001
+weight_decay: 0.0001
+warmup_steps: 100
+min_lr_ratio: 0.05
+grad_clip: 5.0
+roi: true               # crops around the object, the initial centre drawn as at test time
+roi_shift: 0.15
+roi_depth_scale: [0.8, 1.25]
+val_every: 500
+ckpt_every: 100
+log_every: 10
+out_dir: runs/pvnet-wild-lmo-driller
+seed: 0
+num_workers: 1
+augment: true
+skip_bad: false
+threads: 1
+device: auto
+precision: auto         # bf16 where the CPU/GPU has bf16 units
+progress: true
