@@ -102,6 +102,10 @@ class SceneConfig:
     """Range of the ambient light intensity (grey level)."""
     shadow_size: int = 1024
     """Shadow map size in texels (used only when ``shadows``)."""
+    object_texture: bool = False
+    """Draw the target's scanned vertex colours (LM-O and other BOP meshes) through a UV
+    texture baked from them (``envs.appearance``) instead of ``ObjectModel.visual_parts``,
+    its colours quantised into a few k-means shades (the shipped models' renders)."""
 
     def __post_init__(self) -> None:
         for name in ("width", "height"):

@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from envs.appearance import bake_vertex_colors
 from estimator.objects import ObjectModel
 
 if TYPE_CHECKING:
@@ -49,10 +50,57 @@ class SceneBody(NamedTuple):
     radius_xy: float  # horizontal bounding radius about the body origin, metres
 
 
-def _add_object_body(
-    spec: mujoco.MjSpec, name: str, obj: ObjectModel, visual_group: int, density: float = 400.0
+def vertex_colors(obj: ObjectModel) -> np.ndarray | None:
+    """(V, 4) uint8 per-vertex colours of ``obj.mesh``, or None if it has none."""
+    visual = getattr(obj.mesh, "visual", None)
+    if visual is None or getattr(visual, "kind", None) != "vertex":
+        return None
+    colors = np.asarray(visual.vertex_colors)
+    return colors if colors.shape == (len(obj.mesh.vertices), 4) else None
+
+
+def _add_textured_visual(
+    spec: mujoco.MjSpec, body, name: str, obj: ObjectModel, colors: np.ndarray, group: int
 ) -> None:
-    """Add ``obj`` on a free joint: visual meshes (no contact) plus convex collision meshes."""
+    """One visual geom drawing ``obj``'s vertex colours through a baked UV texture."""
+    baked = bake_vertex_colors(obj.mesh.vertices, obj.mesh.faces, colors)
+    h, w, _ = baked.image.shape
+    tex = spec.add_texture(
+        name=f"{name}_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, width=w, height=h, nchannel=3
+    )
+    tex.data = baked.image.tobytes()
+    mat = spec.add_material(name=f"{name}_mat", rgba=(1.0, 1.0, 1.0, 1.0))
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+    mesh = spec.add_mesh(name=f"{name}_vis0")
+    mesh.uservert = np.asarray(obj.mesh.vertices, dtype=np.float32).ravel()
+    mesh.userface = np.asarray(obj.mesh.faces, dtype=np.int32).ravel()
+    mesh.usertexcoord = baked.texcoords.ravel()
+    mesh.userfacetexcoord = baked.face_texcoords.ravel()
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    body.add_geom(
+        name=f"{name}_vis0",
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=mesh.name,
+        material=mat.name,
+        contype=0,
+        conaffinity=0,
+        group=group,
+    )
+
+
+def _add_object_body(
+    spec: mujoco.MjSpec,
+    name: str,
+    obj: ObjectModel,
+    visual_group: int,
+    density: float = 400.0,
+    texture: bool = False,
+) -> None:
+    """Add ``obj`` on a free joint: visual meshes (no contact) plus convex collision meshes.
+
+    ``texture``: draw the mesh's vertex colours through a baked UV texture
+    (``envs.appearance``) where it has them, instead of its single-colour ``visual_parts``.
+    """
     body = spec.worldbody.add_body(name=name)
     body.add_freejoint(name=f"{name}_free")
     lo, hi = np.asarray(obj.mesh.bounds, dtype=np.float64)
@@ -64,7 +112,10 @@ def _add_object_body(
     body.ipos = (lo + hi) / 2.0
     sq = ext**2
     body.inertia = mass / 12.0 * (sq.sum() - sq)  # solid box of the bounding-box size
-    for i, part in enumerate(obj.visual_parts):
+    colors = vertex_colors(obj) if texture else None
+    if colors is not None:
+        _add_textured_visual(spec, body, name, obj, colors, visual_group)
+    for i, part in enumerate([] if colors is not None else obj.visual_parts):
         mesh = spec.add_mesh(name=f"{name}_vis{i}")
         mesh.uservert = np.asarray(part.vertices, dtype=np.float32).ravel()
         mesh.userface = np.asarray(part.faces, dtype=np.int32).ravel()
@@ -207,7 +258,7 @@ def build_spec(
     spec.visual.map.znear = 0.01  # times stat.extent (1 m): 1 cm
     spec.visual.map.zfar = 30.0  # 30 m
     table_materials = _add_statics(spec, config)
-    _add_object_body(spec, "target", target, GROUP_TARGET)
+    _add_object_body(spec, "target", target, GROUP_TARGET, texture=config.object_texture)
     pool: list[str] = []
     if config.builtin_distractors:
         for name in builtin_object_names():
