@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from estimator.baselines.voting import VoteResult, vote_keypoints_2d
-from estimator.geometry import check_rigid, scale_intrinsics
+from estimator.geometry import check_rigid
 from estimator.imaging import as_array, check_K, check_point, check_rgb
 from estimator.types import Estimate, Reference, View
 
@@ -146,9 +146,8 @@ class FeatureBaseline:
         if view is None:
             return None
         feats = view.features
-        W, H = self.image_size
         fh, fw = feats.vertex_field.shape[-2:]
-        K_field = view.K if (fw, fh) == (W, H) else scale_intrinsics(view.K, fw / W, fh / H)
+        K_field = self.estimator.field_intrinsics(view.K, (fw, fh))
         vote = vote_keypoints_2d(
             feats.seg_logits[0], feats.vertex_field[0], self.num_hypotheses, seed=self.seed
         )

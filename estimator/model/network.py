@@ -226,6 +226,23 @@ class TwoViewEstimator(nn.Module):
             T_ref_obj[:, None], keypoints_ref, kp_obj, c.gamma1, c.gamma2
         )[:, 0]  # (B,)
 
+    def field_intrinsics(self, K: np.ndarray, field_size: tuple[int, int]) -> np.ndarray:
+        """Intrinsics in the pixels of the segmentation and vector-field maps.
+
+        Args:
+            K: (3, 3) intrinsics of the network's input image (``config.image_width`` x
+                ``image_height``, e.g. a crop's ``K``).
+            field_size: (W_f, H_f) of the maps (the feature net's full-resolution output).
+
+        Returns:
+            (3, 3) float64 intrinsics of the map grid (``volume.map_intrinsics`` with the
+            registration the volume samples that map with).
+        """
+        reg = self.sampled_registration()
+        size = (self.config.image_width, self.config.image_height)
+        Kt = torch.as_tensor(np.asarray(K, np.float64))
+        return volume.map_intrinsics(Kt, size, tuple(field_size), reg and reg[0]).numpy()
+
     def sampled_registration(self) -> list[tuple[float, float] | None] | None:
         """Per sampled map of a view (full, quarter, mask): its ``(stride, offset)``.
 

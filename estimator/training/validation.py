@@ -41,7 +41,9 @@ class ValResult(NamedTuple):
 def _pvnet_poses(model: TwoViewEstimator, out) -> np.ndarray:
     """(B, 4, 4) PVNet poses of a batch (NaN where nothing is found).
 
-    Keypoints voted in each reference crop, then EPnP + iterative PnP through its intrinsics.
+    Keypoints voted in each reference crop's maps, then EPnP + iterative PnP through the
+    intrinsics of those maps (``TwoViewEstimator.field_intrinsics``; the maps may be coarser
+    than the crop).
     """
     from estimator.baselines.pnp import monocular_pnp
     from estimator.baselines.voting import vote_keypoints_2d
@@ -50,9 +52,11 @@ def _pvnet_poses(model: TwoViewEstimator, out) -> np.ndarray:
     K = out.K.double().cpu().numpy()
     poses = np.full((len(K), 4, 4), np.nan)
     for b in range(len(K)):
-        vote = vote_keypoints_2d(out.ref.seg_logits[b].float(), out.ref.vertex_field[b].float())
+        field = out.ref.vertex_field[b].float()
+        vote = vote_keypoints_2d(out.ref.seg_logits[b].float(), field)
         if vote.found:
-            pnp = monocular_pnp(vote.keypoints, kp_obj, K[b])
+            K_field = model.field_intrinsics(K[b], (field.shape[-1], field.shape[-2]))
+            pnp = monocular_pnp(vote.keypoints, kp_obj, K_field)
             if pnp.found:
                 poses[b] = pnp.T_cam_obj
     return poses

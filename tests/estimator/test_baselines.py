@@ -195,3 +195,36 @@ def test_late_fusion_checks_the_query_view():
         LateFusionBaseline(b.estimator, "ransac")
     with pytest.raises(ValueError, match="num_hypotheses"):
         LateFusionBaseline(b.estimator, "svd", 0)
+
+
+def test_pvnet_validation_poses_use_the_maps_own_intrinsics():
+    """Training validation of a PVNet votes in the network's maps, which may be coarser than
+    the crop: exact half-resolution maps must give the true pose (they once went through the
+    crop's intrinsics unscaled, so every validation scored 0 %)."""
+    from types import SimpleNamespace
+
+    from estimator.geometry import scale_intrinsics
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.training.validation import _pvnet_poses
+    from tests.estimator.tiny_bop import tiny_object
+
+    cfg = EstimatorConfig.preset("tiny", objective="pvnet")
+    model = TwoViewEstimator(cfg, tiny_object())
+    w, h = cfg.image_width, cfg.image_height
+    K_img = np.array([[1.6 * w, 0.0, (w - 1) / 2], [0.0, 1.6 * w, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    hf, wf = h // 2, w // 2
+    K_map = scale_intrinsics(K_img, wf / w, hf / h)
+    kp_obj = model.keypoints_obj.double().numpy()
+    T = _pose(1, z=0.35)
+    uv, _ = project(transform_points(T, kp_obj), K_map)
+    mask = np.zeros((hf, wf), bool)
+    mask[hf // 4 : 3 * hf // 4, wf // 4 : 3 * wf // 4] = True
+    field = vertex_field_target(torch.tensor(uv, dtype=torch.float32)[None], hf, wf)[0]
+    seg = torch.where(torch.as_tensor(mask), 5.0, -5.0)[None]
+    out = SimpleNamespace(
+        K=torch.as_tensor(K_img)[None], ref=SimpleNamespace(seg_logits=seg[None],
+                                                          vertex_field=field[None]),
+    )  # fmt: skip
+    np.testing.assert_allclose(model.field_intrinsics(K_img, (wf, hf)), K_map, atol=1e-9)
+    T_est = _pvnet_poses(model, out)[0]
+    assert np.linalg.norm(T_est[:3, 3] - T[:3, 3]) < 2e-3, (T_est[:3, 3], T[:3, 3])
