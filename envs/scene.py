@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import colorsys
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -30,10 +32,12 @@ from envs.scene_spec import (
     GROUP_HIDDEN,
     GROUP_STATIC,
     GROUP_TARGET,
+    NUM_WALLS,
     SceneBody,
     body_info,
     build_spec,
 )
+from envs.textures import random_texture
 from estimator.geometry import (
     check_rigid,
     invert_transform,
@@ -47,6 +51,8 @@ from estimator.objects import ObjectModel
 from estimator.types import View
 
 _OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
+_DEFAULT_RGBA = np.array([0.5, 0.5, 0.5, 1.0])
+"""MuJoCo's default geom rgba: a geom with it shows its material's colour and texture."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +108,23 @@ class SceneConfig:
     """Range of the ambient light intensity (grey level)."""
     shadow_size: int = 1024
     """Shadow map size in texels (used only when ``shadows``)."""
+    random_textures: bool = False
+    """Draw a new procedural texture (``envs.textures``: noise, grain, tiles, speckle, photo)
+    for the table (and the backdrop and floor, with ``backdrop``) at every reset, instead of
+    MuJoCo's built-in checker, speckle and grid textures."""
+    texture_size: int = 256
+    """Edge of the procedural textures, pixels."""
+    backdrop: bool = False
+    """Three textured walls around the table (1.6-2.6 m from its centre, outside every camera
+    the viewpoint sampler draws) and a textured floor, re-placed and re-textured at reset."""
+    extra_lights: tuple[int, int] = (0, 0)
+    """Range of the number of extra spot lights above the table (placed 0.5-2 m up, aimed
+    near the target, intensity from ``light_diffuse``), besides the key and fill lights."""
+    light_colour: float = 0.0
+    """Each light's RGB drawn as its level times ``U(1 - x, 1 + x)`` per channel (0: white)."""
+    distractor_models_dir: str | None = None
+    """A BOP ``models`` folder (e.g. LM-O's) whose objects other than the target join the
+    distractor pool (``bop_<id>``), drawn in their own vertex colours through baked textures."""
     object_texture: bool = False
     """Draw the target's scanned vertex colours (LM-O and other BOP meshes) through a UV
     texture baked from them (``envs.appearance``) instead of ``ObjectModel.visual_parts``,
@@ -124,12 +147,54 @@ class SceneConfig:
         n = self.target_lookalikes
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"target_lookalikes: expected an int >= 0, got {n!r}")
+        object.__setattr__(self, "extra_lights", tuple(self.extra_lights))
+        lo, hi = self.extra_lights
+        if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer))) or not (
+            0 <= lo <= hi <= 8
+        ):
+            raise ValueError(
+                f"extra_lights: expected integers 0 <= min <= max <= 8, got {self.extra_lights}"
+            )
+        if not 0.0 <= self.light_colour < 1.0:
+            raise ValueError(f"light_colour: expected a value in [0, 1), got {self.light_colour}")
+        if isinstance(self.texture_size, bool) or not 16 <= int(self.texture_size) <= 2048:
+            raise ValueError(f"texture_size: expected 16-2048 pixels, got {self.texture_size}")
         if not (0 <= self.settle_time_s <= self.max_settle_time_s and self.timestep_s > 0):
             raise ValueError(
                 "settle_time_s, max_settle_time_s, timestep_s: expected 0 <= settle <= max_settle "
                 f"and timestep > 0, got {self.settle_time_s}, {self.max_settle_time_s}, "
                 f"{self.timestep_s}"
             )
+
+
+def load_scene_config(path: str | os.PathLike | None, **fields) -> SceneConfig:
+    """A ``SceneConfig`` from a YAML file of its fields, then ``fields`` (which win).
+
+    Args:
+        path: YAML mapping of ``SceneConfig`` field names to values (``yaml.safe_load``;
+            lists become tuples), or None for the defaults.
+        fields: more fields, e.g. the image size given on a command line.
+
+    Returns:
+        The config (validated by ``SceneConfig``).
+    """
+    import dataclasses
+
+    import yaml
+
+    values = {}
+    if path is not None:
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: expected a mapping of SceneConfig fields")
+    known = {f.name for f in dataclasses.fields(SceneConfig)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(
+            f"{path}: unknown SceneConfig fields {unknown}; expected some of {sorted(known)}"
+        )
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return SceneConfig(**{**values, **fields})
 
 
 def _hsv_rgba(rng: np.random.Generator) -> np.ndarray:
@@ -184,6 +249,20 @@ class TabletopScene:
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, n) for n in ("key", "fill")
         ]
         self._cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "cam")
+        names = (["table_random"] if config.random_textures else []) + (
+            ["floor"] + [f"wall{k}" for k in range(NUM_WALLS)] if config.backdrop else []
+        )
+        self._random_tex = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, f"{n}_tex") for n in names
+        ]
+        self._wall_gids = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"wall{k}")
+            for k in range(NUM_WALLS if config.backdrop else 0)
+        ]
+        self._extra_light_ids = [
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, f"extra{k}")
+            for k in range(config.extra_lights[1])
+        ]
         self._target = body_info(m, "target")
         self._pool = [body_info(m, name) for name in pool]
         self.pool_names = [b.name for b in self._pool]
@@ -292,7 +371,10 @@ class TabletopScene:
             m.geom_group[body.visual_geoms] = GROUP_DISTRACTOR if active else GROUP_HIDDEN
             m.geom_contype[body.collision_geoms] = int(active)
             m.geom_conaffinity[body.collision_geoms] = int(active)
-            m.geom_rgba[body.visual_geoms] = colours
+            # drawn in its own texture: the default rgba lets the material's (white) show
+            m.geom_rgba[body.visual_geoms] = (
+                _DEFAULT_RGBA if body.name.startswith("bop_") else colours
+            )
             if active:
                 self._place(body, spot, yaw)
                 placed.append((spot, body.radius_xy))
@@ -300,9 +382,45 @@ class TabletopScene:
             else:
                 d.qpos[body.qpos_adr : body.qpos_adr + 7] = (3.0 * (i + 1), 20.0, -20.0, 1, 0, 0, 0)
 
+        self._randomise_appearance(rng)  # last: scenes without it keep their random stream
         self.settle_steps = self._settle()
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
+
+    def _randomise_appearance(self, rng: np.random.Generator) -> None:
+        """Procedural textures, backdrop walls, light colours and extra lights (issue 16)."""
+        cfg, m = self.config, self.model
+        for texid in self._random_tex:
+            img = random_texture(rng, cfg.texture_size)
+            adr, n = m.tex_adr[texid], img.size
+            m.tex_data[adr : adr + n] = img.ravel()
+            if self._renderer is not None:
+                mujoco.mjr_uploadTexture(m, self._renderer._mjr_context, texid)
+        base = rng.uniform(-math.pi, math.pi)
+        for k, gid in enumerate(self._wall_gids):
+            a = base + 2.0 * math.pi * k / len(self._wall_gids) + rng.uniform(-0.4, 0.4)
+            r = rng.uniform(1.6, 2.6)
+            m.geom_pos[gid] = (r * math.cos(a), r * math.sin(a), rng.uniform(0.2, 0.8))
+            # the wall's thin axis (local y) points at the table centre
+            m.geom_quat[gid] = Rotation.from_euler("z", a - math.pi / 2).as_quat(scalar_first=True)
+        if cfg.light_colour > 0:
+            for lid in self._light_ids:
+                m.light_diffuse[lid] *= rng.uniform(1 - cfg.light_colour, 1 + cfg.light_colour, 3)
+        lo, hi = cfg.extra_lights
+        n_on = int(rng.integers(lo, hi + 1)) if hi else 0
+        centre = np.array([0.0, 0.0, 0.05])  # the target is dropped near the table centre
+        for k, lid in enumerate(self._extra_light_ids):
+            r, a = rng.uniform(0.2, 1.5), rng.uniform(-math.pi, math.pi)
+            pos = centre + np.array([r * math.cos(a), r * math.sin(a), rng.uniform(0.5, 2.0)])
+            aim = centre + rng.normal(0.0, 0.1, 3)
+            level = rng.uniform(*cfg.light_diffuse) * 0.6
+            colour = level * rng.uniform(1 - cfg.light_colour, 1 + cfg.light_colour, 3)
+            m.light_pos[lid] = pos
+            m.light_dir[lid] = (aim - pos) / np.linalg.norm(aim - pos)
+            m.light_diffuse[lid] = colour
+            m.light_specular[lid] = 0.05
+            m.light_ambient[lid] = 0.0
+            m.light_active[lid] = int(k < n_on)
 
     def _settle(self) -> int:
         """Step the physics until the active bodies rest; return the number of steps."""

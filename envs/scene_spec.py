@@ -13,6 +13,8 @@ Units: metres, kilograms; world z up, the table top is the plane z = 0.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
 import mujoco
@@ -188,6 +190,10 @@ def _add_statics(spec: mujoco.MjSpec, config: SceneConfig) -> list[str]:
         ),
     }
     materials = []
+    if config.random_textures:  # one texture, redrawn at each reset (envs.textures)
+        _add_random_material(spec, "table_random", config.texture_size, (6.0, 6.0))
+        materials.append("table_random")
+        textures = {}
     for tex_name, kwargs in textures.items():
         spec.add_texture(
             name=tex_name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=128, height=128, **kwargs
@@ -195,9 +201,13 @@ def _add_statics(spec: mujoco.MjSpec, config: SceneConfig) -> list[str]:
         mat = spec.add_material(name=f"table_{tex_name}", texrepeat=(6.0, 6.0))
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex_name
         materials.append(mat.name)
-    spec.add_material(name="table_plain")
-    materials.append("table_plain")
-    spec.add_material(name="floor", rgba=(0.3, 0.3, 0.32, 1.0))
+    if not config.random_textures:
+        spec.add_material(name="table_plain")
+        materials.append("table_plain")
+    if config.backdrop:
+        _add_random_material(spec, "floor", config.texture_size, (8.0, 8.0))
+    else:
+        spec.add_material(name="floor", rgba=(0.3, 0.3, 0.32, 1.0))
 
     world = spec.worldbody
     world.add_geom(
@@ -228,8 +238,49 @@ def _add_statics(spec: mujoco.MjSpec, config: SceneConfig) -> list[str]:
             dir=(0.0, 0.0, -1.0),
             castshadow=bool(config.shadows and name == "key"),
         )
+    for k in range(config.extra_lights[1]):  # switched on and placed at reset
+        world.add_light(
+            name=f"extra{k}",
+            type=mujoco.mjtLightType.mjLIGHT_SPOT,
+            pos=(0.0, 0.0, 1.5),
+            dir=(0.0, 0.0, -1.0),
+            castshadow=False,
+            cutoff=60.0,
+        )
+    if config.backdrop:  # walls around the table, placed and textured at reset
+        for k in range(NUM_WALLS):
+            _add_random_material(spec, f"wall{k}", config.texture_size, (1.0, 1.0))
+            world.add_geom(
+                name=f"wall{k}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=(2.5, 0.01, 1.5),
+                pos=(0.0, 30.0 + 5 * k, 0.0),
+                material=f"wall{k}",
+                contype=0,
+                conaffinity=0,
+                group=GROUP_STATIC,
+            )
     world.add_camera(name="cam", pos=(0.0, 0.0, 1.0), fovy=config.fovy_deg)
     return materials
+
+
+NUM_WALLS = 3
+"""Backdrop walls (``SceneConfig.backdrop``): panels 5 m wide, 3 m high, around the table."""
+
+
+def _add_random_material(spec: mujoco.MjSpec, name: str, size: int, texrepeat) -> None:
+    """A material ``name`` with its own ``size``^2 RGB texture ``<name>_tex`` (redrawn at reset)."""
+    spec.add_texture(
+        name=f"{name}_tex",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT,
+        rgb1=(0.5, 0.5, 0.5),
+        rgb2=(0.5, 0.5, 0.5),
+        width=size,
+        height=size,
+    )
+    mat = spec.add_material(name=name, texrepeat=texrepeat)
+    mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = f"{name}_tex"
 
 
 def build_spec(
@@ -243,7 +294,8 @@ def build_spec(
 
     Returns:
         ``(spec, table_materials, pool)``: the spec, the table material names (randomised at
-        reset) and the distractor body names (``d_<builtin>``, ``prim_<shape>``, then ``look_<k>``).
+        reset) and the distractor body names (``d_<builtin>``, ``prim_<shape>``, ``bop_<id>``,
+        then ``look_<k>``).
     """
     from envs.objects import builtin_object, builtin_object_names
 
@@ -268,10 +320,34 @@ def build_spec(
     for name, geom_type, size in PRIMITIVES:
         _add_primitive_body(spec, name, geom_type, size)
         pool.append(name)
+    for obj in bop_distractors(config.distractor_models_dir, target.obj_id):
+        name = f"bop_{obj.obj_id}"  # drawn in its own vertex colours, not recoloured
+        _add_object_body(spec, name, obj, GROUP_DISTRACTOR, texture=True)
+        pool.append(name)
     for k in range(config.target_lookalikes):  # copies of the target, recoloured at reset
         _add_object_body(spec, f"look_{k}", target, GROUP_DISTRACTOR)
         pool.append(f"look_{k}")
     return spec, table_materials, pool
+
+
+def bop_distractors(models_dir: str | None, target_obj_id: int) -> list[ObjectModel]:
+    """The objects of a BOP ``models`` folder other than ``target_obj_id`` (cached loads).
+
+    Args:
+        models_dir: a BOP ``models`` folder (``models_info.json`` and ``obj_XXXXXX.ply``), or
+            None for none.
+        target_obj_id: the target's BOP id, left out (0: a built-in target, none left out).
+
+    Returns:
+        The models in id order.
+    """
+    if not models_dir:
+        return []
+    info_path = Path(models_dir) / "models_info.json"
+    if not info_path.is_file():
+        raise FileNotFoundError(f"distractor_models_dir: {info_path} not found")
+    ids = sorted(int(k) for k in json.loads(info_path.read_text()))
+    return [ObjectModel.from_bop(models_dir, i) for i in ids if i != int(target_obj_id)]
 
 
 def body_info(m: mujoco.MjModel, name: str) -> SceneBody:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 from envs.dataset import render_dataset
-from envs.scene import SceneConfig
+from envs.scene import load_scene_config
 from envs.viewpoints import ViewpointConfig
 
 
@@ -56,6 +56,10 @@ def main(argv: list[str] | None = None) -> None:
         "--min-visib", type=float, default=d.min_visib_fract,
         help="re-draw views showing less of the target than this (--occluded: at least 0.1)",
     )  # fmt: skip
+    p.add_argument(
+        "--scene-config", default=None,
+        help="YAML of SceneConfig fields (e.g. configs/scene_realism.yaml); the flags above win",
+    )  # fmt: skip
     p.add_argument("--no-progress-bar", action="store_true")
     args = p.parse_args(argv)
 
@@ -65,7 +69,8 @@ def main(argv: list[str] | None = None) -> None:
         num_scenes=args.scenes,
         views_per_scene=args.views,
         seed=args.seed,
-        scene_config=SceneConfig(
+        scene_config=load_scene_config(
+            args.scene_config,
             width=args.width,
             height=args.height,
             fovy_deg=args.fovy,

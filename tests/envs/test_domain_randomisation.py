@@ -1,0 +1,126 @@
+"""Domain randomisation of the tabletop (issue 16): textures, backdrop, lights, BOP distractors."""
+
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from envs.camera import look_at
+from envs.scene import SceneConfig, TabletopScene, load_scene_config
+from envs.scene_spec import bop_distractors
+from envs.textures import TEXTURE_KINDS, random_texture
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("kind", TEXTURE_KINDS)
+def test_every_texture_kind_is_seeded_and_varied(kind):
+    a = random_texture(np.random.default_rng(3), 64, [kind])
+    b = random_texture(np.random.default_rng(3), 64, [kind])
+    c = random_texture(np.random.default_rng(4), 64, [kind])
+    assert a.shape == (64, 64, 3) and a.dtype == np.uint8
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a.astype(int) - c).mean() > 2.0  # another seed, another texture
+    assert a.std() > 0.5 or kind == "photo"  # not a flat colour
+
+
+def test_random_texture_refuses_bad_arguments():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="size"):
+        random_texture(rng, 8)
+    with pytest.raises(ValueError, match="kinds"):
+        random_texture(rng, 64, ["marble"])
+
+
+def _tiny_bop_models(root: Path) -> Path:
+    """A BOP models folder with two coloured boxes (ids 3 and 7, millimetres)."""
+    models = root / "models"
+    models.mkdir(parents=True)
+    info = {}
+    for obj_id, colour in ((3, (200, 30, 30, 255)), (7, (30, 30, 200, 255))):
+        box = trimesh.creation.box((40.0, 50.0, 60.0))
+        box.visual = trimesh.visual.ColorVisuals(box, vertex_colors=np.tile(colour, (8, 1)))
+        box.export(models / f"obj_{obj_id:06d}.ply")
+        info[str(obj_id)] = {"diameter": float(np.linalg.norm([40, 50, 60]))}
+    (models / "models_info.json").write_text(json.dumps(info))
+    return models
+
+
+def _realism(models_dir: Path | None = None, **kw) -> SceneConfig:
+    return SceneConfig(
+        width=96, height=72, random_textures=True, texture_size=32, backdrop=True,
+        extra_lights=(1, 3), light_colour=0.3,
+        distractor_models_dir=None if models_dir is None else str(models_dir), **kw,
+    )  # fmt: skip
+
+
+def test_realistic_scene_is_reproducible_and_varies_with_the_seed(tmp_path):
+    models = _tiny_bop_models(tmp_path)
+    with TabletopScene("mug", _realism(models, min_distractors=8, max_distractors=20)) as scene:
+        assert {"bop_3", "bop_7"} <= set(scene.pool_names)
+        m = scene.model
+        cam = look_at(np.array([0.4, -0.5, 0.45]), np.zeros(3))
+        images, tables = [], []
+        for seed in (5, 5, 6):
+            scene.reset(seed)
+            images.append(scene.render_rgb(cam).copy())
+            tid = scene._random_tex[0]
+            tables.append(m.tex_data[m.tex_adr[tid] : m.tex_adr[tid] + 32 * 32 * 3].copy())
+            on = int(m.light_active[scene._extra_light_ids].sum())
+            assert 1 <= on <= 3
+            walls = np.linalg.norm(m.geom_pos[scene._wall_gids][:, :2], axis=1)
+            assert np.all((walls >= 1.6) & (walls <= 2.6))
+            for name in ("bop_3", "bop_7"):  # their own colours: the default (material) rgba
+                body = scene._pool[scene.pool_names.index(name)]
+                np.testing.assert_allclose(m.geom_rgba[body.visual_geoms], [[0.5, 0.5, 0.5, 1]])
+        np.testing.assert_array_equal(images[0], images[1])
+        np.testing.assert_array_equal(tables[0], tables[1])
+        assert np.abs(tables[0].astype(int) - tables[2]).mean() > 2.0
+        assert np.abs(images[0].astype(int) - images[2]).mean() > 2.0
+
+
+def test_bop_distractors_leave_out_the_target_and_check_the_folder(tmp_path):
+    models = _tiny_bop_models(tmp_path)
+    assert [o.obj_id for o in bop_distractors(str(models), 3)] == [7]
+    assert [o.obj_id for o in bop_distractors(str(models), 0)] == [3, 7]
+    assert bop_distractors(None, 3) == []
+    with pytest.raises(FileNotFoundError, match="distractor_models_dir"):
+        bop_distractors(str(tmp_path / "nowhere"), 3)
+
+
+def test_texture_upload_reaches_the_renderer():
+    """A re-drawn table texture changes the rendered table (mjr_uploadTexture), not only the
+    model's copy of it."""
+    cfg = SceneConfig(width=96, height=72, random_textures=True, texture_size=32)
+    with TabletopScene("mug", cfg) as scene:
+        cam = look_at(np.array([0.0, -0.05, 0.6]), np.zeros(3))  # looking down at the table
+        scene.reset(1)
+        before = scene.render_rgb(cam).astype(int)
+        m, tid = scene.model, scene._random_tex[0]
+        adr = m.tex_adr[tid]
+        m.tex_data[adr : adr + 32 * 32 * 3] = 255 - m.tex_data[adr : adr + 32 * 32 * 3]
+        mujoco.mjr_uploadTexture(m, scene._renderer._mjr_context, tid)
+        after = scene.render_rgb(cam).astype(int)
+        assert np.abs(before - after).mean() > 10.0
+
+
+def test_settings_are_checked():
+    with pytest.raises(ValueError, match="extra_lights"):
+        SceneConfig(extra_lights=(3, 1))
+    with pytest.raises(ValueError, match="light_colour"):
+        SceneConfig(light_colour=1.5)
+    with pytest.raises(ValueError, match="texture_size"):
+        SceneConfig(texture_size=4)
+
+
+def test_the_realism_config_loads_and_unknown_fields_are_named(tmp_path):
+    cfg = load_scene_config(REPO / "configs" / "scene_realism.yaml", width=64)
+    assert cfg.width == 64 and cfg.random_textures and cfg.backdrop and cfg.object_texture
+    assert cfg.extra_lights == (0, 3) and cfg.light_diffuse == (0.35, 1.0)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("random_texture: true\n")
+    with pytest.raises(ValueError, match="random_texture"):
+        load_scene_config(bad)
