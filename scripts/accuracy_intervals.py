@@ -47,8 +47,10 @@ def main() -> None:
     except ValueError as e:
         raise SystemExit(f"--diff: {e}") from None
     print(table.to_markdown())
-    print("\n2000 bootstrap resamples of scenes, seed 0; a mean over objects resamples scenes "
-          "within each object.")  # fmt: skip
+    print(
+        "\n2000 bootstrap resamples of scenes (of reference images for pairs listed in a "
+        "pairs.json), seed 0; a mean over objects resamples them within each object."
+    )
 
 
 if __name__ == "__main__":

@@ -57,7 +57,8 @@ def number(x: Any) -> float:
 
 
 def _scene(r: Record) -> tuple:
-    return (r.get("dataset", ""), r["split"], r["scene_id"])
+    """The bootstrap's resampling unit: ``PairResult.group`` (the scene when absent)."""
+    return (r.get("dataset", ""), r["split"], r.get("group") or r["scene_id"])
 
 
 def _interval(values: Sequence[float], sel: Sequence[Record], by_object: bool) -> Interval:
@@ -157,7 +158,7 @@ def accuracy_table(
         if diff:
             row.append(_diff_cell(sel, diff[0], diff[1], _success, by_obj))
         rows.append(row)
-    return Table(f"{title}: ADD(-S) < 0.1 d (%), 95 % intervals over scenes", columns, rows)
+    return Table(f"{title}: ADD(-S) < 0.1 d (%), 95 % intervals", columns, rows)
 
 
 def keypoint_table(records: Sequence[Record], title: str = "Table II") -> Table:

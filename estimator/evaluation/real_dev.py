@@ -19,8 +19,8 @@ import cv2
 import numpy as np
 
 from estimator import bop, metrics
+from estimator.evaluation.splits import motion_agrees
 from estimator.geometry import (
-    invert_transform,
     project,
     scale_intrinsics,
     transform_points,
@@ -87,15 +87,6 @@ def silhouette(obj: Any, T_cam_obj: np.ndarray, K: np.ndarray, size: tuple[int, 
     return mask.astype(bool)
 
 
-def _agrees(
-    m_ref: bop.ViewMeta, m_query: bop.ViewMeta, T_query_ref: np.ndarray, obj: Any, agree_m: float
-) -> bool:
-    T_obj = m_query.T_cam_obj @ invert_transform(m_ref.T_cam_obj)
-    pts = transform_points(m_ref.T_cam_obj, np.asarray(obj.points)[::10])
-    d = transform_points(T_obj, pts) - transform_points(T_query_ref, pts)
-    return float(np.linalg.norm(d, axis=1).max()) < agree_m
-
-
 def evaluate_real_pairs(
     estimator: Any, scene_dir: str | Path, obj: Any, agree_m: float = 0.01
 ) -> list[RealPairResult]:
@@ -121,7 +112,7 @@ def evaluate_real_pairs(
         T_qr = np.asarray(p["T_query_ref"], np.float64)
         if m_ref.T_cam_obj is None or m_q.T_cam_obj is None:
             continue
-        if not _agrees(m_ref, m_q, T_qr, obj, agree_m):
+        if not motion_agrees(m_ref, m_q, T_qr, np.asarray(obj.points)[::10], agree_m):
             continue
         ref = bop.load_view(m_ref, load_depth=False)
         query = bop.load_view(m_q, load_depth=False)

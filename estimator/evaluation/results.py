@@ -40,6 +40,9 @@ class PairResult(NamedTuple):
         T_ref_obj: (4, 4) estimated pose as nested lists (``Estimate.not_found``'s placeholder if
             not found).
         depth_m: the object centre's true depth in the reference camera, metres.
+        group: the bootstrap's resampling unit (its intervals): the scene (``"<scene_id>"``),
+            or for pairs listed in a ``pairs.json`` the reference image
+            (``"<scene_id>/<im_id>"``: one scene of real frames holds them all).
     """
 
     dataset: str
@@ -60,6 +63,7 @@ class PairResult(NamedTuple):
     confidence: float
     T_ref_obj: list
     depth_m: float = float("nan")
+    group: str = ""
 
 
 def bop_method_name(method: str) -> str:

@@ -136,6 +136,7 @@ def evaluate_split(
             continue
         T_gt = np.asarray(pair.T_ref_obj, np.float64)
         kp_gt = transform_points(T_gt, kp_obj)
+        group = f"{pair.ref.scene_id}" + (f"/{pair.ref.im_id}" if pairs.listed else "")
         vf = math.nan if pair.ref.visib_fract is None else float(pair.ref.visib_fract)
         for name, method in methods.items():
             t0 = time.perf_counter()
@@ -163,6 +164,7 @@ def evaluate_split(
                     float(est.confidence),
                     np.asarray(est.T_ref_obj, np.float64).tolist(),
                     float((T_gt[:3, :3] @ np.asarray(obj.center) + T_gt[:3, 3])[2]),
+                    group,
                 )
             )
     pairs = dataclasses.replace(pairs, num_skipped=pairs.num_skipped + n_bad)
@@ -246,6 +248,7 @@ def run_evaluation(
         raise ValueError(f"pvnet_checkpoints: no estimator checkpoint for obj_ids {unused}")
     all_results: list[PairResult] = []
     per_split: dict[str, list[PairResult]] = {}
+    pair_counts: dict[str, dict[str, Any]] = {}
     hard: list[HardCase] = []
     hard_points = None
     for d in data_dirs:
@@ -263,6 +266,10 @@ def run_evaluation(
             pvnet = pvnets[oid][0] if oid in pvnets else None
             res, pairs, idx = evaluate_split(est, d, config, pvnet=pvnet)
             key = d.name if d.name not in per_split else f"{d.parent.name}/{d.name}"
+            pair_counts[f"{key} obj {oid}"] = {
+                "indexed": len(pairs), "evaluated": len(idx), "listed": pairs.listed,
+                "left_out_by_motion_check": pairs.num_disagreeing,
+            }  # fmt: skip
             per_split.setdefault(key, []).extend(res)
             all_results.extend(res)
             if not hard or "occl" in d.name:
@@ -332,6 +339,7 @@ def run_evaluation(
             for oid, (e, p) in pvnets.items()
         ],  # fmt: skip
         "data": [str(Path(d).resolve()) for d in data_dirs],
+        "pairs": pair_counts,
         "seeds": {
             "vote_seed": config.seed,
             "scene_ids": {s: sorted({r.scene_id for r in rs}) for s, rs in per_split.items()},

@@ -13,8 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from estimator import bop
-from estimator.data import PairDataset
+from estimator.data import MetaPair, PairDataset
+from estimator.geometry import relative_pose, transform_points
 from estimator.objects import ObjectModel
 from estimator.types import Pair
 
@@ -24,7 +27,9 @@ __all__ = [
     "check_split_object",
     "dataset_obj_ids",
     "index_split",
+    "listed_pairs",
     "load_pair",
+    "motion_agrees",
     "models_dir_for",
     "read_render_info",
 ]
@@ -44,12 +49,18 @@ class SplitPairs:
             ``bop.ViewMeta``, ``T_query_ref`` (4, 4) float64), no pixels.
         num_skipped: corrupt or missing files skipped (``skip_bad``): scenes whose JSONs
             failed plus pairs whose images failed.
+        listed: the pairs are the ones a scene's ``pairs.json`` lists (real frames), not
+            adjacent views.
+        num_disagreeing: listed pairs left out because the object's own ground-truth motion
+            disagrees with the pair's ``T_query_ref`` (:func:`motion_agrees`).
     """
 
     split_dir: Path
     obj_id: int
     index: list
     num_skipped: int = 0
+    listed: bool = False
+    num_disagreeing: int = 0
 
     def __len__(self) -> int:
         """The number of indexed pairs."""
@@ -60,8 +71,68 @@ class SplitPairs:
         return load_pair(self.index[i], self.obj_id)
 
 
+PAIRS_FILE = "pairs.json"
+"""A scene's list of two-view pairs (real frames): ``[{ref, query, T_query_ref, ...}]``."""
+
+
+def motion_agrees(
+    ref: bop.ViewMeta,
+    query: bop.ViewMeta,
+    T_query_ref: np.ndarray,
+    points_obj: np.ndarray,
+    agree_m: float = 0.01,
+) -> bool:
+    """Whether an object moved with the camera motion ``T_query_ref`` between two images.
+
+    Its own ground-truth motion ``T_query_obj @ inv(T_ref_obj)`` must move every one of
+    ``points_obj`` (object frame, metres) within ``agree_m`` of where ``T_query_ref`` moves
+    it; otherwise the object (or its annotation) moved, and the pair cannot score it.
+    """
+    if ref.T_cam_obj is None or query.T_cam_obj is None:
+        return False
+    pts = transform_points(ref.T_cam_obj, np.asarray(points_obj, np.float64))
+    own = transform_points(relative_pose(query.T_cam_obj, ref.T_cam_obj), pts)
+    d = own - transform_points(np.asarray(T_query_ref, np.float64), pts)
+    return float(np.linalg.norm(d, axis=1).max()) < agree_m
+
+
+def listed_pairs(
+    scene_dir: str | Path, obj_id: int, points_obj: np.ndarray, agree_m: float = 0.01
+) -> tuple[list[MetaPair], int]:
+    """The pairs a scene's ``pairs.json`` lists that score object ``obj_id``.
+
+    Args:
+        scene_dir: a BOP scene folder with ``pairs.json``.
+        obj_id: the object.
+        points_obj: (P, 3) object points for :func:`motion_agrees`, metres.
+        agree_m: the agreement tolerance, metres (LM-O's real development pairs: 1 cm).
+
+    Returns:
+        (pairs in the file's order where both images annotate the object and its motion
+        agrees, the number left out by the motion check).
+    """
+    scene_dir = Path(scene_dir)
+    metas = {m.im_id: m for m in bop.read_scene_meta(scene_dir, int(obj_id))}
+    out, disagreeing = [], 0
+    for p in bop.load_json(scene_dir / PAIRS_FILE):
+        ref, query = metas.get(int(p["ref"])), metas.get(int(p["query"]))
+        if ref is None or query is None or ref.T_cam_obj is None or query.T_cam_obj is None:
+            continue
+        T = np.asarray(p["T_query_ref"], np.float64)
+        if not motion_agrees(ref, query, T, points_obj, agree_m):
+            disagreeing += 1
+            continue
+        out.append(MetaPair(ref, query, T))
+    return out, disagreeing
+
+
 def index_split(split_dir: str | Path, obj_id: int, skip_bad: bool = False) -> SplitPairs:
-    """Index the adjacent-view pairs of one object in a split (JSONs only).
+    """Index the pairs of one object in a split (JSONs only).
+
+    The pairs are adjacent views of each scene, except in a split whose scenes list their
+    pairs in ``pairs.json`` (real frames): those pairs, where the object's own motion agrees
+    with the listed camera motion within 1 cm (:func:`listed_pairs`; the object's points
+    from the split's models folder).
 
     Args:
         split_dir: a BOP split folder.
@@ -71,6 +142,21 @@ def index_split(split_dir: str | Path, obj_id: int, skip_bad: bool = False) -> S
     Returns:
         SplitPairs with ``num_skipped`` the scenes skipped.
     """
+    scenes = bop.list_scene_dirs(split_dir)
+    if scenes and all((s / PAIRS_FILE).is_file() for s in scenes):
+        models = models_dir_for(split_dir)
+        if models is None:
+            raise ValueError(
+                f"{split_dir}: listed pairs ({PAIRS_FILE}) need the objects' models next to "
+                "the split (models/models_info.json) for the motion check"
+            )
+        points = np.asarray(ObjectModel.from_bop(models, int(obj_id)).points)[::10]
+        index, disagreeing = [], 0
+        for s in scenes:
+            pairs, n = listed_pairs(s, obj_id, points)
+            index += pairs
+            disagreeing += n
+        return SplitPairs(Path(split_dir), int(obj_id), index, 0, True, disagreeing)
     with warnings.catch_warnings():
         if skip_bad:
             warnings.simplefilter("always")

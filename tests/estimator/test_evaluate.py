@@ -1,3 +1,4 @@
+import json
 import sys
 import warnings
 from pathlib import Path
@@ -195,3 +196,43 @@ def test_baselines_run_on_a_separate_pvnet(setup, tmp_path):
     with pytest.raises(ValueError, match="not a PVNet"):
         run_evaluation([ckpt], [root / "test"], tmp_path / "o2", cfg, log=lambda s: None,
                        pvnet_checkpoints=[ckpt])  # fmt: skip
+
+
+def test_listed_pairs_of_real_frames_are_scored_where_the_object_moved_with_the_camera(
+    setup, tmp_path
+):
+    """A split whose scene has ``pairs.json`` (real frames) is evaluated on those pairs, not
+    adjacent views; a pair whose object moved against the listed camera motion is left out;
+    intervals resample reference images (one scene holds every pair)."""
+    import shutil
+
+    from estimator import bop
+    from estimator.evaluation.splits import index_split
+    from estimator.geometry import relative_pose
+
+    root, ckpt = setup
+    split = tmp_path / "lmo" / "real_dev"
+    shutil.copytree(root / "test", split)
+    shutil.copytree(root / "models", tmp_path / "lmo" / "models")
+    scene = bop.list_scene_dirs(split)[0]
+    metas = bop.read_scene_meta(scene)
+    ids = [m.im_id for m in metas]
+    good = [(ids[0], ids[1]), (ids[1], ids[2])]
+    pairs = [
+        {"ref": r, "query": q,
+         "T_query_ref": relative_pose(metas[ids.index(q)].T_cam_obj,
+                                      metas[ids.index(r)].T_cam_obj).tolist()}
+        for r, q in good
+    ]  # fmt: skip
+    moved = relative_pose(metas[2].T_cam_obj, metas[0].T_cam_obj)
+    moved[:3, 3] += 0.05  # the listed motion is 5 cm off the object's own
+    pairs.append({"ref": ids[0], "query": ids[2], "T_query_ref": moved.tolist()})
+    (scene / "pairs.json").write_text(json.dumps(pairs))
+    idx = index_split(split, OBJ_ID)
+    assert idx.listed and len(idx) == 2 and idx.num_disagreeing == 1
+    assert [(p.ref.im_id, p.query.im_id) for p in idx.index] == good
+    cfg = EvalConfig(methods=("ours", "monocular"), progress=False)
+    rep = run_evaluation([ckpt], [split], tmp_path / "out", cfg, log=lambda s: None)
+    ours = [r for r in rep.results if r.method == "ours"]
+    assert [(r.im_id, r.im_id_query) for r in ours] == good
+    assert {r.group for r in ours} == {f"{metas[0].scene_id}/{i}" for i, _ in good}
