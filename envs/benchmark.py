@@ -57,7 +57,9 @@ class RenderBench(NamedTuple):
     reset_ms_max: float
 
 
-def bench_render(target: str, config: Any, frames: int, views: int, resets: int) -> RenderBench:
+def bench_render(
+    target: str, config: Any, frames: int, views: int, resets: int, label: str | None = None
+) -> RenderBench:
     """Measure one scene configuration.
 
     Args:
@@ -66,6 +68,7 @@ def bench_render(target: str, config: Any, frames: int, views: int, resets: int)
         frames: rgb-only frames timed (16 cameras of the default cap, cycled).
         views: full views timed (a new scene each 10 views, its reset time subtracted).
         resets: resets timed (seeds 0...).
+        label: the row's name (default: the shadow and anti-aliasing settings).
     """
     from envs.scene import TabletopScene
 
@@ -95,7 +98,7 @@ def bench_render(target: str, config: Any, frames: int, views: int, resets: int)
     shadows = "on " if config.shadows else "off"
     aa = "on " if config.antialias else "off"
     return RenderBench(
-        f"shadows {shadows} aa {aa}",
+        label or f"shadows {shadows} aa {aa}",
         rgb_fps,
         full_vps,
         1e3 * float(np.mean(times)),

@@ -2,7 +2,7 @@
 
 Usage:
     .venv/bin/python scripts/bench_render.py [--object mug] [--width 320 --height 240]
-        [--frames 300] [--views 100] [--resets 30]
+        [--frames 300] [--views 100] [--resets 30] [--scene-config configs/scene_realism.yaml]
 
 Prints one row per setting (shadows off / on, anti-aliasing off / on) at the given size.
 Cameras are sampled on the default cap around the target; scenes use the default
@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 from envs.benchmark import bench_render
-from envs.scene import SceneConfig
+from envs.scene import SceneConfig, load_scene_config
 
 
 def main() -> None:
@@ -26,6 +27,10 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=300, help="rgb-only frames per setting")
     parser.add_argument("--views", type=int, default=100, help="full views per setting")
     parser.add_argument("--resets", type=int, default=30, help="resets timed per setting")
+    parser.add_argument(
+        "--scene-config", default=None,
+        help="also a row for this YAML of SceneConfig fields (e.g. configs/scene_realism.yaml)",
+    )  # fmt: skip
     args = parser.parse_args()
 
     settings = [(False, False), (True, False), (False, True)]
@@ -35,6 +40,10 @@ def main() -> None:
             width=args.width, height=args.height, shadows=shadows, antialias=antialias
         )
         rows.append(bench_render(args.object, config, args.frames, args.views, args.resets))
+    if args.scene_config:
+        config = load_scene_config(args.scene_config, width=args.width, height=args.height)
+        label = f"{Path(args.scene_config).stem}"
+        rows.append(bench_render(args.object, config, args.frames, args.views, args.resets, label))
 
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"TabletopScene({args.object!r}) at {args.width}x{args.height}; load average {load}")
