@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 from envs.benchmark import bench_render
-from envs.scene import SceneConfig, load_scene_config
+from envs.scene_config import SceneConfig, load_scene_config
 
 
 def main() -> None:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 from envs.dataset import render_dataset
-from envs.scene import load_scene_config
+from envs.scene_config import load_scene_config
 from envs.viewpoints import ViewpointConfig
 
 

@@ -9,7 +9,8 @@ import pytest
 import trimesh
 
 from envs.camera import look_at
-from envs.scene import SceneConfig, TabletopScene, load_scene_config
+from envs.scene import SceneConfig, TabletopScene
+from envs.scene_config import load_scene_config
 from envs.scene_spec import bop_distractors
 from envs.textures import TEXTURE_KINDS, random_texture
 
