@@ -5,7 +5,7 @@
 # run on it: scripts/evaluate_estimator.py --checkpoint <ours> --pvnet <this run's estimator.pt>.
 # Data: as in configs/estimator_fast_lmo_ape.yaml. Train (resumable):
 #   .venv/bin/python scripts/train_estimator.py --config configs/pvnet_fast_lmo_ape.yaml [--resume]
-# bf16, batch 4, 1 torch thread: 0.27 s per step alone (measured), 12000 steps ~55-62 min.
+# batch 4: 0.61 s per step on a 2-core CPU without bf16 units (fp32, 2 threads; the two-view model 0.56 s).
 data: [data/lmo-driller-wild/train, data/lmo-driller-wild/train_occluded]
 val_data: [data/lmo-driller-wild/val]
 val_scenes: 0
@@ -16,8 +16,11 @@ preset: fast
 # the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); prior_depth = the training pairs'
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
-estimator: {objective: pvnet}   # the feature network alone, PVNet's own loss (no 3D heads)
-steps: 12000            # >= the two-view model's wall time (6000 steps, ~50 min): ~0.27-0.31 s per step vs 0.46-0.53
+estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32}   # the feature net alone
+# (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the decoder's last layers: with
+# the fast preset's 16 the 18 vector-field channels come from 16 features (a 16-channel run
+# voted keypoints 10-30 px off and scored 0 % on val after 3000 steps)
+steps: 6000             # the two-view model's steps and batch, at 1.09x its step cost (fp32, 2 threads: 0.61 vs 0.56 s)
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["BakedTexture", "bake_vertex_colors", "morton_order"]
+__all__ = ["BakedTexture", "bake_vertex_colors", "morton_order", "vertex_colour_errors"]
 
 
 class BakedTexture(NamedTuple):
@@ -184,3 +184,49 @@ def bake_vertex_colors(
     img8 = np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)
     face_tc = np.arange(3 * n_faces, dtype=np.int32).reshape(n_faces, 3)
     return BakedTexture(texcoords, face_tc, img8)
+
+
+def vertex_colour_errors(
+    obj, texture: bool, size: tuple[int, int] = (320, 240), seed: int = 3
+) -> np.ndarray:
+    """|rendered colour - vertex colour| at the target's visible vertices, under ambient light.
+
+    The scene is lit by ambient light alone (no diffuse or specular term, no reflections), so
+    a pixel shows the surface colour MuJoCo draws; the camera looks at the target from 16 cm
+    away. A vertex is visible where the rendered depth at its pixel is within 2 mm of its own.
+
+    Args:
+        obj: an ``ObjectModel`` whose mesh has vertex colours.
+        texture: draw them through the baked texture (``SceneConfig.object_texture``), else
+            as the k-means colour parts.
+        size: (W, H) of the image.
+        seed: the scene's seed.
+
+    Returns:
+        (V_visible,) mean absolute RGB difference per visible vertex, in 1/255 units.
+    """
+    from envs.camera import look_at
+    from envs.scene import SceneConfig, TabletopScene
+    from estimator.geometry import project, transform_points
+
+    w, h = size
+    cfg = SceneConfig(width=w, height=h, object_texture=texture, max_distractors=0)
+    with TabletopScene(obj, cfg) as scene:
+        scene.reset(seed)
+        m = scene.model
+        m.light_diffuse[:] = 0.0
+        m.light_specular[:] = 0.0
+        m.light_ambient[:] = 0.0
+        m.light_ambient[0] = 1.0
+        m.mat_specular[:] = 0.0
+        m.mat_reflectance[:] = 0.0
+        c = scene.target_center_world
+        view = scene.render(look_at(c + np.array([0.0, -0.12, 0.1]), c))
+    verts = np.asarray(obj.mesh.vertices)
+    uv, z = project(transform_points(view.T_cam_obj, verts), view.K)
+    ij = np.floor(uv).astype(int)
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h) & (z > 0)
+    ij, z = ij[inside], z[inside]
+    colors = np.asarray(obj.mesh.visual.vertex_colors)[inside, :3].astype(np.float64)
+    vis = np.abs(view.depth[ij[:, 1], ij[:, 0]] - z) < 0.002
+    return np.abs(view.rgb[ij[vis, 1], ij[vis, 0]] - colors[vis]).mean(1)

@@ -4,10 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from envs.appearance import bake_vertex_colors, morton_order
-from envs.camera import look_at
-from envs.scene import SceneConfig, TabletopScene
-from estimator.geometry import project, transform_points
+from envs.appearance import bake_vertex_colors, morton_order, vertex_colour_errors
 from estimator.objects import ObjectModel
 
 
@@ -88,37 +85,12 @@ def test_bake_refuses_bad_colours():
         bake_vertex_colors(mesh.vertices, mesh.faces + 10_000, mesh.visual.vertex_colors)
 
 
-def _visible_vertex_errors(obj: ObjectModel, texture: bool) -> np.ndarray:
-    """|rendered colour - vertex colour| (mean over RGB, /255) at the visible vertices, lit by
-    ambient light only, so a pixel shows its surface colour."""
-    cfg = SceneConfig(width=320, height=240, object_texture=texture, max_distractors=0)
-    with TabletopScene(obj, cfg) as scene:
-        scene.reset(3)
-        m = scene.model
-        m.light_diffuse[:] = 0.0
-        m.light_specular[:] = 0.0
-        m.light_ambient[:] = 0.0
-        m.light_ambient[0] = 1.0
-        m.mat_specular[:] = 0.0
-        m.mat_reflectance[:] = 0.0
-        c = scene.target_center_world
-        view = scene.render(look_at(c + np.array([0.0, -0.12, 0.1]), c))
-    verts = np.asarray(obj.mesh.vertices)
-    uv, z = project(transform_points(view.T_cam_obj, verts), view.K)
-    ij = np.floor(uv).astype(int)
-    inside = (ij[:, 0] >= 0) & (ij[:, 0] < 320) & (ij[:, 1] >= 0) & (ij[:, 1] < 240)
-    ij, z = ij[inside], z[inside]
-    colors = np.asarray(obj.mesh.visual.vertex_colors)[inside, :3].astype(np.float64)
-    vis = np.abs(view.depth[ij[:, 1], ij[:, 0]] - z) < 0.002
-    assert vis.sum() > 200
-    return np.abs(view.rgb[ij[vis, 1], ij[vis, 0]] - colors[vis]).mean(1)
-
-
 def test_rendered_pixels_show_the_vertex_colours():
     """MuJoCo draws the baked texture where the vertices are: the pixel at each visible
     vertex has that vertex's colour (a few /255 of blur), unlike the k-means shades."""
     obj = ObjectModel.from_mesh(_colourful_sphere(4), "sphere")
-    textured = _visible_vertex_errors(obj, texture=True)
-    shades = _visible_vertex_errors(obj, texture=False)
+    textured = vertex_colour_errors(obj, texture=True)
+    shades = vertex_colour_errors(obj, texture=False)
+    assert len(textured) > 200
     assert np.median(textured) < 4.0, np.median(textured)
     assert np.median(shades) > 3 * np.median(textured), (np.median(shades), np.median(textured))
