@@ -43,7 +43,10 @@ def test_readme_examples_run(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     env["OMP_NUM_THREADS"] = "1"
     for i, code in enumerate(blocks):
-        if "../shared/data/lmo" in code and not (REPO.parent / "shared" / "data" / "lmo").is_dir():
+        lmo = (REPO.parent / "shared" / "data" / "lmo").is_dir()
+        if "scene_realism" in code and not lmo:
+            continue  # renders the LM-O meshes
+        if "../shared/data/lmo" in code and not lmo:
             code = code[: code.index("lmo = ")]  # the LM-O sample is optional
         proc = subprocess.run(
             [sys.executable, "-c", "import torch; torch.set_num_threads(1)\n" + code],
