@@ -16,6 +16,7 @@ from typing import Any
 
 import yaml
 
+from estimator.data.augment import AugmentConfig
 from estimator.data.geometric import GeometricAugment
 from estimator.model import EstimatorConfig
 from estimator.precision import check_precision
@@ -107,6 +108,9 @@ class TrainConfig:
     """DataLoader worker processes per training process."""
     augment: bool = True
     """Photometric augmentation of the training images."""
+    augment_config: Mapping[str, Any] | None = None
+    """``AugmentConfig`` fields that differ from its defaults (e.g. ``{channel_gain: 0.15,
+    jpeg_prob: 0.3}``: sensor-like casts and artefacts for real frames); None: the defaults."""
     skip_bad: bool = False
     """Skip corrupt or missing dataset files with a counted warning instead of failing."""
     threads: int = 2
@@ -145,6 +149,9 @@ class TrainConfig:
             if not self.roi:
                 raise ValueError("roi_jitter_samples: jitters the RoI centre; expected roi: true")
             self.roi_jitter()  # a clear error on a missing or malformed file now
+        if self.augment_config is not None:
+            object.__setattr__(self, "augment_config", dict(self.augment_config))
+            self.photometric()  # unknown fields and bad ranges fail at load time
         if self.geometric_augment is not None:
             object.__setattr__(self, "geometric_augment", dict(self.geometric_augment))
             if not self.roi:
@@ -175,6 +182,17 @@ class TrainConfig:
             return RoiJitter(samples=tuple(tuple(float(x) for x in s) for s in samples))
         except (TypeError, ValueError) as e:
             raise ValueError(f"roi_jitter_samples: {path}: {e}") from e
+
+    def photometric(self) -> AugmentConfig:
+        """The run's ``AugmentConfig`` (its defaults updated by ``augment_config``)."""
+        if not self.augment_config:
+            return AugmentConfig()
+        fields = {f.name for f in dataclasses.fields(AugmentConfig)}
+        unknown = sorted(set(self.augment_config) - fields)
+        if unknown:
+            raise ValueError(f"augment_config: unknown fields {unknown} (valid: {sorted(fields)})")
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in self.augment_config.items()}
+        return AugmentConfig(**kw)
 
     def geometric(self) -> GeometricAugment | None:
         """The run's ``GeometricAugment`` (None without ``geometric_augment``)."""

@@ -183,7 +183,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     jitter = cfg.roi_jitter()
     train_ds = PairDataset(
         train_scenes, cfg.obj_id, size, cfg.augment, skip_bad=cfg.skip_bad, roi=spec,
-        roi_jitter=jitter, geometric=cfg.geometric(),
+        roi_jitter=jitter, geometric=cfg.geometric(), augment_config=cfg.photometric(),
     )  # fmt: skip
     val_loader = None
     if val_scenes and rank == 0:  # the RoI from the true mask without jitter

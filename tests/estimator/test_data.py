@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -159,3 +162,41 @@ def test_pairs_from_views():
     no_world = [replace(v, T_cam_world=np.eye(4)) for v in views]
     for p, q in zip(pairs_from_views(no_world), pairs, strict=True):
         np.testing.assert_allclose(p.T_query_ref, q.T_query_ref, atol=1e-9)
+
+
+def _noisy_image(seed=0):
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur(rng.random((48, 64, 3)).astype(np.float32), (0, 0), 2.0)
+
+
+def test_sensor_augmentations_are_off_by_default_and_keep_the_random_stream():
+    """The new options draw random numbers only when on, so the shipped recipe's
+    augmentation is unchanged, and each does what it says when on."""
+    img = _noisy_image()
+    torch.manual_seed(3)
+    a = augment_image(img)
+    torch.manual_seed(3)
+    b = augment_image(img, AugmentConfig(channel_gain=0.0, jpeg_prob=0.0, motion_blur_prob=0.0))
+    np.testing.assert_array_equal(a, b)
+    plain = AugmentConfig(brightness=0, contrast=0, saturation=0, noise_std=0, blur_prob=0)
+    torch.manual_seed(0)
+    g = augment_image(img, dataclasses.replace(plain, channel_gain=0.3))
+    ratios = (g / img).reshape(-1, 3).mean(0)
+    assert np.ptp(ratios) > 0.02 and np.all(np.abs(ratios - 1) <= 0.3 + 1e-4)
+    torch.manual_seed(0)
+    j = augment_image(img, dataclasses.replace(plain, jpeg_prob=1.0, jpeg_quality=(10, 10)))
+    assert 0.002 < float(np.abs(j - img).mean()) < 0.1
+    torch.manual_seed(0)
+    m = augment_image(img, dataclasses.replace(plain, motion_blur_prob=1.0))
+    grad = lambda x: float(np.abs(np.diff(x, axis=1)).mean() + np.abs(np.diff(x, axis=0)).mean())  # noqa: E731
+    assert grad(m) < 0.8 * grad(img)
+    assert abs(float(m.mean()) - float(img.mean())) < 0.01  # a normalised kernel
+
+
+def test_augment_config_checks_its_ranges():
+    with pytest.raises(ValueError, match="channel_gain"):
+        AugmentConfig(channel_gain=1.5)
+    with pytest.raises(ValueError, match="jpeg_quality"):
+        AugmentConfig(jpeg_quality=(90, 30))
+    with pytest.raises(ValueError, match="jpeg_prob"):
+        AugmentConfig(jpeg_prob=2.0)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from estimator.data import AugmentConfig
 from estimator.model import TwoViewEstimator
 from estimator.training import TrainConfig, load_config, lr_factor, train
 from estimator.training.checkpoints import atomic_torch_save, capture_rng_state, restore_rng_state
@@ -303,3 +304,13 @@ def test_committed_training_configs_load_and_warm_up_briefly(path):
     assert cfg.warmup_steps <= cfg.steps // 10, (cfg.warmup_steps, cfg.steps)
     for d in (*cfg.data, *cfg.val_data):
         assert d.startswith("data/"), d
+
+
+def test_augment_config_reaches_the_training_data(tmp_path):
+    cfg = load_config(
+        REPO / "configs" / "estimator_fast.yaml", {"augment_config": {"jpeg_prob": 0.5}}
+    )
+    assert cfg.photometric().jpeg_prob == 0.5 and cfg.photometric().brightness == 0.3
+    assert load_config(REPO / "configs" / "estimator_fast.yaml").photometric() == AugmentConfig()
+    with pytest.raises(ValueError, match="augment_config: unknown fields"):
+        load_config(REPO / "configs" / "estimator_fast.yaml", {"augment_config": {"jpg": 1}})
