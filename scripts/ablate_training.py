@@ -34,15 +34,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import yaml
 
-from estimator.evaluation.compare import compare, load_per_pair
+from estimator.evaluation.ablation import ablation_table, merge_overrides, run_queue
 from estimator.io import atomic_write_text
 
 CHANGES: dict[str, dict] = {
@@ -63,17 +60,6 @@ VARIANTS: dict[str, dict] = {
 """Rows that vary a change (not part of ``all``)."""
 
 
-def _merge(base: dict, *changes: dict) -> dict:
-    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
-    for ch in changes:
-        for k, v in ch.items():
-            if isinstance(v, dict) and isinstance(out.get(k), dict):
-                out[k] = {**out[k], **v}
-            else:
-                out[k] = v
-    return out
-
-
 def rows(centres_file: str, combine: list[str] = ()) -> dict[str, dict]:
     """Row name -> TrainConfig overrides (the baseline has none).
 
@@ -83,7 +69,7 @@ def rows(centres_file: str, combine: list[str] = ()) -> dict[str, dict]:
     """
     ch = dict(CHANGES)
     ch["centres_measured"] = {"roi_jitter_samples": centres_file}
-    out = {"baseline": {}, **ch, "all": _merge({}, *ch.values()), **VARIANTS}
+    out = {"baseline": {}, **ch, "all": merge_overrides({}, *ch.values()), **VARIANTS}
     for spec in combine:
         name, _, parts = spec.partition("=")
         names = [p for p in parts.split("+") if p]
@@ -92,7 +78,7 @@ def rows(centres_file: str, combine: list[str] = ()) -> dict[str, dict]:
             raise SystemExit(
                 f"--combine {spec!r}: expected NEW_NAME=change+change with changes in {list(ch)}"
             )
-        out[name] = _merge({}, *(ch[n] for n in names))
+        out[name] = merge_overrides({}, *(ch[n] for n in names))
     return out
 
 
@@ -103,7 +89,7 @@ def _job(name: str, overrides: dict, args: argparse.Namespace) -> list[list[str]
     res_dir = Path(args.results) / name
     cmds = []
     if not (run_dir / "estimator.pt").exists():
-        merged = _merge(
+        merged = merge_overrides(
             {"estimator": base.get("estimator") or {}},
             overrides,
             {"steps": args.steps, "out_dir": str(run_dir), "progress": False},
@@ -120,80 +106,12 @@ def _job(name: str, overrides: dict, args: argparse.Namespace) -> list[list[str]
     return cmds
 
 
-def _run_queue(jobs: dict[str, list[list[str]]], parallel: int, log_dir: Path) -> None:
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
-    pending = [(n, c) for n, c in jobs.items() if c]
-    running: dict[str, tuple[subprocess.Popen, list, object]] = {}
-    while pending or running:
-        while pending and len(running) < parallel:
-            name, cmds = pending.pop(0)
-            log = open(log_dir / f"{name}.log", "a")  # noqa: SIM115 - closed when the job ends
-            print(f"start {name}: {' '.join(cmds[0][1:3])}", flush=True)
-            running[name] = (subprocess.Popen(cmds[0], stdout=log, stderr=log, env=env),
-                             cmds[1:], log)  # fmt: skip
-        time.sleep(5)
-        for name in list(running):
-            proc, rest, log = running[name]
-            if proc.poll() is None:
-                continue
-            if proc.returncode != 0:
-                log.close()
-                del running[name]
-                print(f"FAILED {name} (exit {proc.returncode}); see {log_dir / name}.log")
-                continue
-            if rest:
-                running[name] = (subprocess.Popen(rest[0], stdout=log, stderr=log, env=env),
-                                 rest[1:], log)  # fmt: skip
-            else:
-                log.close()
-                del running[name]
-                print(f"done {name}", flush=True)
-
-
 def table(names: list[str], args: argparse.Namespace) -> str:
     """The markdown table of the evaluated rows against the baseline."""
-    base_path = Path(args.results) / "baseline" / "results.json"
-    if not base_path.exists():
-        raise SystemExit(f"{base_path}: the baseline is not evaluated yet")
-    base = load_per_pair(base_path)
-    lines = []
-    for method, label in (("ours", "coarse + fine"), ("ours_coarse", "coarse only")):
-        splits = None
-        body = []
-        for name in names:
-            path = Path(args.results) / name / "results.json"
-            if not path.exists():
-                continue
-            cmp = compare(load_per_pair(path), base, method, method, args.n_boot)
-            splits = splits or [r.split for r in cmp]
-            best = _best_val(Path(args.runs) / name)
-            cells = []
-            for r in cmp:
-                diff = "-" if name == "baseline" else r.diff.format()
-                cells += [r.a.format(), diff]
-            body.append(f"| {name} | {best} | " + " | ".join(cells) + " |")
-        if not splits:
-            continue
-        head = " | ".join(f"{s} (%) | vs baseline (points)" for s in splits)
-        lines += [f"ADD(-S) < 0.1 d, {label} (`{method}`):", "",
-                  f"| row | best val (%) @ step | {head} |",
-                  "|---|---|" + "---|---|" * len(splits), *body, ""]  # fmt: skip
-    lines.append(
-        f"{args.steps} steps per row, same seed, data and schedule ({args.config}); 95 % "
-        f"bootstrap intervals over scenes ({args.n_boot} resamples); differences paired on "
-        "the same pairs."
+    footer = f"{args.steps} steps per row, same seed, data and schedule ({args.config});"
+    return ablation_table(
+        names, Path(args.results), Path(args.runs), "baseline", args.n_boot, footer
     )
-    return "\n".join(lines) + "\n"
-
-
-def _best_val(run_dir: Path) -> str:
-    import torch
-
-    best = run_dir / "best.pt"
-    if not best.exists():
-        return "-"
-    ckpt = torch.load(best, map_location="cpu", weights_only=True)
-    return f"{100 * float(ckpt['best_metric']):.1f} @ {int(ckpt['best_step'])}"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -227,7 +145,7 @@ def main(argv: list[str] | None = None) -> None:
         log_dir = Path("logs/ablation")
         log_dir.mkdir(parents=True, exist_ok=True)
         Path(args.results).mkdir(parents=True, exist_ok=True)
-        _run_queue({n: _job(n, all_rows[n], args) for n in names}, args.parallel, log_dir)
+        run_queue({n: _job(n, all_rows[n], args) for n in names}, args.parallel, log_dir)
     text = table(["baseline", *[n for n in names if n != "baseline"]], args)
     print(text)
     atomic_write_text(Path(args.results) / "table.md", text)

@@ -125,3 +125,43 @@ def test_the_realism_config_loads_and_unknown_fields_are_named(tmp_path):
     bad.write_text("random_texture: true\n")
     with pytest.raises(ValueError, match="random_texture"):
         load_scene_config(bad)
+
+
+def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):
+    """Every row of scripts/ablate_realism.py renders with a valid SceneConfig and trains
+    with a valid TrainConfig on its own renders (the plain rows on the plain data)."""
+    import dataclasses
+    import importlib.util
+    import json as _json
+    import types
+
+    from estimator.training import load_config
+
+    spec = importlib.util.spec_from_file_location("ablr", REPO / "scripts" / "ablate_realism.py")
+    ablr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablr)
+    rows = ablr.rows(str(REPO / "configs" / "scene_realism.yaml"))
+    assert list(rows) == ["plain", "texture", "surfaces", "lights", "clutter", "sensor", "all"]
+    cfg_path = str(REPO / "configs" / "estimator_fast_lmo_ape.yaml")
+    args = types.SimpleNamespace(
+        config=cfg_path, plain_data="data/lmo-ape-wild", data=str(tmp_path / "d"),
+        runs=str(tmp_path / "r"), results=str(tmp_path / "res"), steps=10, object="lmo:1",
+        real="../shared/data/lmo/real_dev",
+    )  # fmt: skip
+    plain = SceneConfig()
+    for name, (scene, train) in rows.items():
+        cmds = ablr._job(name, scene, train, args)
+        renders = [c for c in cmds if "scripts/render_dataset.py" in c]
+        assert len(renders) == (3 if scene else 0), name
+        if scene:
+            sc = load_scene_config(renders[0][renders[0].index("--scene-config") + 1])
+            changed = {f.name for f in dataclasses.fields(SceneConfig)
+                       if getattr(sc, f.name) != getattr(plain, f.name)}  # fmt: skip
+            assert changed and changed <= set(scene), (name, changed)
+        train_cmd = next(c for c in cmds if "scripts/train_estimator.py" in c)
+        kv = dict(a.split("=", 1) for a in train_cmd[train_cmd.index(cfg_path) + 1 :])
+        tc = load_config(cfg_path, {k: _json.loads(v) for k, v in kv.items()})
+        assert tc.steps == 10 and tc.data[0].startswith(
+            args.plain_data if not scene else str(tmp_path / "d" / name)
+        )
+        assert (tc.photometric().jpeg_prob > 0) == (name in ("sensor", "all"))

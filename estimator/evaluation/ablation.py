@@ -1,0 +1,146 @@
+"""Running an ablation: one training + evaluation job per row, a table against a baseline.
+
+Used by ``scripts/ablate_training.py`` (issue 19: training choices) and
+``scripts/ablate_realism.py`` (issue 16: render realism). A row is a list of commands run in
+order (render, train, evaluate), each skipped by its script when its output exists;
+``run_queue`` runs ``parallel`` rows at once, one torch thread each by default.
+``ablation_table`` scores every evaluated row against the baseline row on the same pairs:
+each split's ADD(-S) < 0.1 d with its 95 % bootstrap interval and the paired difference.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from estimator.evaluation.compare import compare, load_per_pair
+
+__all__ = ["ablation_table", "best_val", "merge_overrides", "run_queue"]
+
+
+def merge_overrides(base: Mapping, *changes: Mapping) -> dict:
+    """``base`` updated by each of ``changes`` in turn; nested dicts are merged one level."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
+    for ch in changes:
+        for k, v in ch.items():
+            if isinstance(v, dict) and isinstance(out.get(k), dict):
+                out[k] = {**out[k], **v}
+            else:
+                out[k] = v
+    return out
+
+
+def run_queue(
+    jobs: Mapping[str, Sequence[Sequence[str]]],
+    parallel: int,
+    log_dir: Path,
+    env: Mapping[str, str] | None = None,
+) -> list[str]:
+    """Run each row's commands in order, ``parallel`` rows at once; logs in ``log_dir``.
+
+    Args:
+        jobs: ``{row: [command, ...]}`` (rows with no commands are done).
+        parallel: rows at once.
+        log_dir: one ``<row>.log`` per row (appended).
+        env: the environment (default: this one with one OpenMP thread, passive waiting).
+
+    Returns:
+        The rows whose command failed (their later commands are not run).
+    """
+    env = dict(env or {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"})
+    pending = [(n, list(c)) for n, c in jobs.items() if c]
+    running: dict[str, tuple[subprocess.Popen, list, object]] = {}
+    failed: list[str] = []
+    while pending or running:
+        while pending and len(running) < parallel:
+            name, cmds = pending.pop(0)
+            log = open(log_dir / f"{name}.log", "a")  # noqa: SIM115 - closed when the job ends
+            print(f"start {name}: {' '.join(cmds[0][1:3])}", flush=True)
+            running[name] = (subprocess.Popen(cmds[0], stdout=log, stderr=log, env=env),
+                             cmds[1:], log)  # fmt: skip
+        time.sleep(5)
+        for name in list(running):
+            proc, rest, log = running[name]
+            if proc.poll() is None:
+                continue
+            if proc.returncode != 0:
+                log.close()
+                del running[name]
+                failed.append(name)
+                print(f"FAILED {name} (exit {proc.returncode}); see {log_dir / name}.log")
+                continue
+            if rest:
+                print(f"{name}: {' '.join(rest[0][1:3])}", flush=True)
+                running[name] = (subprocess.Popen(rest[0], stdout=log, stderr=log, env=env),
+                                 rest[1:], log)  # fmt: skip
+            else:
+                log.close()
+                del running[name]
+                print(f"done {name}", flush=True)
+    return failed
+
+
+def best_val(run_dir: Path) -> str:
+    """``"<best val accuracy %> @ <step>"`` of a training run's ``best.pt`` (``-`` if none)."""
+    import torch
+
+    best = Path(run_dir) / "best.pt"
+    if not best.exists():
+        return "-"
+    ckpt = torch.load(best, map_location="cpu", weights_only=True)
+    return f"{100 * float(ckpt['best_metric']):.1f} @ {int(ckpt['best_step'])}"
+
+
+def ablation_table(
+    names: Sequence[str],
+    results_dir: Path,
+    runs_dir: Path,
+    baseline: str = "baseline",
+    n_boot: int = 2000,
+    footer: str = "",
+) -> str:
+    """The markdown tables (coarse + fine, coarse only) of the evaluated rows vs ``baseline``.
+
+    Args:
+        names: the rows, in table order (``baseline`` among them).
+        results_dir: ``<row>/results.json`` of ``scripts/evaluate_estimator.py`` per row.
+        runs_dir: ``<row>/best.pt`` per row (the best validation accuracy column).
+        baseline: the row the differences are taken against.
+        n_boot: bootstrap resamples.
+        footer: a line under the tables (the budget, the data).
+    """
+    base_path = Path(results_dir) / baseline / "results.json"
+    if not base_path.exists():
+        raise SystemExit(f"{base_path}: the baseline is not evaluated yet")
+    base = load_per_pair(base_path)
+    lines = []
+    for method, label in (("ours", "coarse + fine"), ("ours_coarse", "coarse only")):
+        splits = None
+        body = []
+        for name in names:
+            path = Path(results_dir) / name / "results.json"
+            if not path.exists():
+                continue
+            cmp = compare(load_per_pair(path), base, method, method, n_boot)
+            splits = splits or [r.split for r in cmp]
+            cells = []
+            for r in cmp:
+                diff = "-" if name == baseline else r.diff.format()
+                cells += [r.a.format(), diff]
+            body.append(
+                f"| {name} | {best_val(Path(runs_dir) / name)} | " + " | ".join(cells) + " |"
+            )
+        if not splits:
+            continue
+        head = " | ".join(f"{s} (%) | vs {baseline} (points)" for s in splits)
+        lines += [f"ADD(-S) < 0.1 d, {label} (`{method}`):", "",
+                  f"| row | best val (%) @ step | {head} |",
+                  "|---|---|" + "---|---|" * len(splits), *body, ""]  # fmt: skip
+    lines.append(
+        f"{footer} 95 % bootstrap intervals over scenes ({n_boot} resamples); differences "
+        "paired on the same pairs."
+    )
+    return "\n".join(lines) + "\n"
