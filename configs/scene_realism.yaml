@@ -1,12 +1,12 @@
 # Domain randomisation of the rendered scenes (issue 16): every setting with its range, in one
 # place. Used by scripts/render_dataset.py --scene-config configs/scene_realism.yaml; each
-# field is a SceneConfig field (envs/scene.py documents it). Off by default; the shipped
+# field is a SceneConfig field (envs/scene_config.py documents it). Off by default; the shipped
 # models were trained without these (MuJoCo's built-in table textures, two white lights,
 # k-means colour shades of the scanned meshes).
 object_texture: true            # the target's scanned vertex colours as a baked UV texture
 random_textures: true           # a procedural table texture per scene (noise, grain, tiles, speckle, photo)
 texture_size: 256               # pixels
-backdrop: true                  # three textured walls 1.6-2.6 m from the table centre, textured floor
+backdrop: true                  # three textured walls 2.2-3.2 m from the table centre, textured floor
 extra_lights: [0, 3]            # extra spot lights above the table, besides the key and fill lights
 light_colour: 0.3               # each light's RGB x U(0.7, 1.3) per channel
 light_diffuse: [0.35, 1.0]      # key light intensity range (grey level before the colour)

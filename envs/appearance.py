@@ -5,8 +5,8 @@ so the LM-O meshes used to render as a few k-means shades of their colours. Here
 gets its own cell of a texture atlas and the vertex colours are rasterised into it:
 
 * two triangles per square cell of ``cell`` pixels (one each side of the anti-diagonal),
-  each triangle's corners on pixel centres, so bilinear sampling inside the triangle reads
-  only that triangle's pixels (and the diagonal band it shares with its cell's other face);
+  each triangle's corners on pixel centres and a one-pixel guard band between the two, so
+  bilinear sampling anywhere in a triangle, edges included, reads only that face's pixels;
 * every pixel gets the barycentric interpolation of the three vertex colours (clipped to
   the triangle for the diagonal band, which averages its two faces);
 * the faces are ordered along a 3D Morton curve of their centroids and the cells along a 2D
@@ -71,28 +71,35 @@ def _cell_weights(cell: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Barycentric weights (cell, cell, 3) of the lower and upper triangle of a cell.
 
     Lower triangle corners (pixel centres, x right, y down within the cell): (0, 0),
-    (cell - 2, 0), (0, cell - 2); upper: (cell - 1, cell - 1), (1, cell - 1), (cell - 1, 1).
-    Pixels with ``i + j <= cell - 2`` are the lower face's, ``>= cell`` the upper's; the
-    diagonal ``i + j == cell - 1`` averages both (each clipped to its triangle).
+    (cell - 3, 0), (0, cell - 3); upper: (cell - 1, cell - 1), (2, cell - 1), (cell - 1, 2).
+    Pixels with ``i + j <= cell - 2`` are the lower face's (its colours extrapolated one pixel
+    past its hypotenuse), ``>= cell`` the upper's; the diagonal ``i + j == cell - 1`` (a guard
+    band no sample inside either triangle reads) averages both.
 
     Returns:
         (lower's weights, upper's weights, lower's weights over the whole cell (a face alone
         in its cell)).
     """
     j, i = np.mgrid[0:cell, 0:cell].astype(np.float64)  # j: row (y), i: column (x)
-    n = float(cell - 2)
+    n = float(cell - 3)
 
-    def bary(s: np.ndarray, t: np.ndarray) -> np.ndarray:
-        w = np.clip(np.stack([1.0 - s - t, s, t], axis=-1), 0.0, None)
-        return w / w.sum(-1, keepdims=True)
+    def bary(s: np.ndarray, t: np.ndarray, clip: bool) -> np.ndarray:
+        w = np.stack([1.0 - s - t, s, t], axis=-1)
+        if clip:
+            w = np.clip(w, 0.0, None)
+            w = w / w.sum(-1, keepdims=True)
+        return w
 
-    lower = bary(i / n, j / n)
-    upper = bary((cell - 1 - i) / n, (cell - 1 - j) / n)
+    # a face's own pixels carry its colours' linear extension (exact under bilinear sampling
+    # up to its edges); the guard band and a lone face's far half, clipped averages
+    lo_lin, up_lin = bary(i / n, j / n, False), bary((cell - 1 - i) / n, (cell - 1 - j) / n, False)
+    lo_clip, up_clip = bary(i / n, j / n, True), bary((cell - 1 - i) / n, (cell - 1 - j) / n, True)
     diag = ((i + j) == cell - 1)[..., None]
     in_upper = ((i + j) >= cell)[..., None]
-    w_lower = np.where(in_upper, 0.0, np.where(diag, 0.5, 1.0) * lower)
-    w_upper = np.where(in_upper, upper, np.where(diag, 0.5 * upper, 0.0))
-    return w_lower, w_upper, lower
+    w_lower = np.where(in_upper, 0.0, np.where(diag, 0.5 * lo_clip, lo_lin))
+    w_upper = np.where(in_upper, up_lin, np.where(diag, 0.5 * up_clip, 0.0))
+    w_alone = np.where(in_upper | diag, lo_clip, lo_lin)
+    return w_lower, w_upper, w_alone
 
 
 def bake_vertex_colors(
@@ -161,8 +168,8 @@ def bake_vertex_colors(
     x0, y0 = rc[:, 1] * cell, rc[:, 0] * cell  # cell's top-left pixel
 
     # corners in pixel-centre coordinates (x right, y down), the order of the face's vertices
-    lower_c = np.array([[0.0, 0.0], [cell - 2.0, 0.0], [0.0, cell - 2.0]])
-    upper_c = np.array([[cell - 1.0, cell - 1.0], [1.0, cell - 1.0], [cell - 1.0, 1.0]])
+    lower_c = np.array([[0.0, 0.0], [cell - 3.0, 0.0], [0.0, cell - 3.0]])
+    upper_c = np.array([[cell - 1.0, cell - 1.0], [2.0, cell - 1.0], [cell - 1.0, 2.0]])
     corners = np.where(upper[:, None, None], upper_c, lower_c)  # (F, 3, 2)
     px = corners + np.stack([x0, y0], -1)[:, None, :] + 0.5  # pixel centres -> continuous
     texcoords = (px / size).reshape(-1, 2).astype(np.float32)  # (3F, 2): u = x/W, v = y/H
@@ -181,6 +188,7 @@ def bake_vertex_colors(
         f = int(order[-1])
         block[rc[f, 0], rc[f, 1]] = np.einsum("ijk,kc->ijc", w_alone, face_rgb[f])
     image = block.transpose(0, 2, 1, 3, 4).reshape(size, size, 3)  # (row, y, col, x, c)
+    image = np.clip(image, 0.0, 1.0)  # the extrapolated pixel past a hypotenuse
     img8 = np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)
     face_tc = np.arange(3 * n_faces, dtype=np.int32).reshape(n_faces, 3)
     return BakedTexture(texcoords, face_tc, img8)
@@ -224,7 +232,7 @@ def vertex_colour_errors(
         view = scene.render(look_at(c + np.array([0.0, -0.12, 0.1]), c))
     verts = np.asarray(obj.mesh.vertices)
     uv, z = project(transform_points(view.T_cam_obj, verts), view.K)
-    ij = np.floor(uv).astype(int)
+    ij = np.rint(uv).astype(int)  # pixel centres at integer coordinates
     inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h) & (z > 0)
     ij, z = ij[inside], z[inside]
     colors = np.asarray(obj.mesh.visual.vertex_colors)[inside, :3].astype(np.float64)

@@ -31,6 +31,7 @@ from envs.scene_spec import (
     GROUP_STATIC,
     GROUP_TARGET,
     NUM_WALLS,
+    WALL_DISTANCE_M,
     SceneBody,
     body_info,
     build_spec,
@@ -91,7 +92,8 @@ class TabletopScene:
         self.config = config
         self._renderer = None
 
-        spec, table_materials, pool = build_spec(target, config)
+        spec, table_materials, pool, textured = build_spec(target, config)
+        self._textured = set(textured)  # distractors drawn in their own texture
         self.model = spec.compile()
         self.model.stat.extent = 1.0
         self.model.stat.center[:] = 0.0
@@ -123,7 +125,8 @@ class TabletopScene:
         self._target = body_info(m, "target")
         self._pool = [body_info(m, name) for name in pool]
         self.pool_names = [b.name for b in self._pool]
-        """Names of the distractor bodies (``d_<builtin>``, ``prim_<shape>``, ``look_<k>``)."""
+        """Names of the distractor bodies (``d_<builtin>``, ``prim_<shape>``, ``bop_<id>``,
+        ``look_<k>``)."""
         self.active_distractors: list[str] = []
         """Names of the distractors placed by the last ``reset``."""
         self.settle_steps = 0
@@ -230,7 +233,7 @@ class TabletopScene:
             m.geom_conaffinity[body.collision_geoms] = int(active)
             # drawn in its own texture: the default rgba lets the material's (white) show
             m.geom_rgba[body.visual_geoms] = (
-                _DEFAULT_RGBA if body.name.startswith("bop_") else colours
+                _DEFAULT_RGBA if body.name in self._textured else colours
             )
             if active:
                 self._place(body, spot, yaw)
@@ -251,12 +254,13 @@ class TabletopScene:
             img = random_texture(rng, cfg.texture_size)
             adr, n = m.tex_adr[texid], img.size
             m.tex_data[adr : adr + n] = img.ravel()
-            if self._renderer is not None:
+            if self._renderer is not None:  # into this renderer's context, not the current one
+                self._renderer._gl_context.make_current()
                 mujoco.mjr_uploadTexture(m, self._renderer._mjr_context, texid)
         base = rng.uniform(-math.pi, math.pi)
         for k, gid in enumerate(self._wall_gids):
             a = base + 2.0 * math.pi * k / len(self._wall_gids) + rng.uniform(-0.4, 0.4)
-            r = rng.uniform(1.6, 2.6)
+            r = rng.uniform(*WALL_DISTANCE_M)
             m.geom_pos[gid] = (r * math.cos(a), r * math.sin(a), rng.uniform(0.2, 0.8))
             # the wall's thin axis (local y) points at the table centre
             m.geom_quat[gid] = Rotation.from_euler("z", a - math.pi / 2).as_quat(scalar_first=True)

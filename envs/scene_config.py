@@ -15,7 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SceneConfig", "load_scene_config"]
+__all__ = ["MAX_EXTRA_LIGHTS", "SceneConfig", "load_scene_config"]
+
+MAX_EXTRA_LIGHTS = 6
+"""MuJoCo's OpenGL renderer draws the first 8 lights of a scene; the key and fill take two."""
 
 
 @dataclass(frozen=True)
@@ -78,8 +81,9 @@ class SceneConfig:
     texture_size: int = 256
     """Edge of the procedural textures, pixels."""
     backdrop: bool = False
-    """Three textured walls around the table (1.6-2.6 m from its centre, outside every camera
-    the viewpoint sampler draws) and a textured floor, re-placed and re-textured at reset."""
+    """Three textured walls around the table (2.2-3.2 m from its centre, beyond the cameras the
+    viewpoint sampler draws: ``envs.scene_spec.WALL_DISTANCE_M``) and a textured floor,
+    re-placed and re-textured at reset."""
     extra_lights: tuple[int, int] = (0, 0)
     """Range of the number of extra spot lights above the table (placed 0.5-2 m up, aimed
     near the target, intensity from ``light_diffuse``), besides the key and fill lights."""
@@ -113,14 +117,16 @@ class SceneConfig:
         object.__setattr__(self, "extra_lights", tuple(self.extra_lights))
         lo, hi = self.extra_lights
         if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer))) or not (
-            0 <= lo <= hi <= 8
+            0 <= lo <= hi <= MAX_EXTRA_LIGHTS
         ):
             raise ValueError(
-                f"extra_lights: expected integers 0 <= min <= max <= 8, got {self.extra_lights}"
+                f"extra_lights: expected integers 0 <= min <= max <= {MAX_EXTRA_LIGHTS}, got "
+                f"{self.extra_lights}"
             )
         if not 0.0 <= self.light_colour < 1.0:
             raise ValueError(f"light_colour: expected a value in [0, 1), got {self.light_colour}")
-        if isinstance(self.texture_size, bool) or not 16 <= int(self.texture_size) <= 2048:
+        ts = self.texture_size
+        if isinstance(ts, bool) or not isinstance(ts, (int, np.integer)) or not 16 <= ts <= 2048:
             raise ValueError(f"texture_size: expected 16-2048 pixels, got {self.texture_size}")
         if not (0 <= self.settle_time_s <= self.max_settle_time_s and self.timestep_s > 0):
             raise ValueError(

@@ -253,7 +253,7 @@ def _add_statics(spec: mujoco.MjSpec, config: SceneConfig) -> list[str]:
             world.add_geom(
                 name=f"wall{k}",
                 type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=(2.5, 0.01, 1.5),
+                size=(3.0, 0.01, 2.0),
                 pos=(0.0, 30.0 + 5 * k, 0.0),
                 material=f"wall{k}",
                 contype=0,
@@ -265,7 +265,12 @@ def _add_statics(spec: mujoco.MjSpec, config: SceneConfig) -> list[str]:
 
 
 NUM_WALLS = 3
-"""Backdrop walls (``SceneConfig.backdrop``): panels 5 m wide, 3 m high, around the table."""
+"""Backdrop walls (``SceneConfig.backdrop``): panels 6 m wide, 4 m high, around the table."""
+
+WALL_DISTANCE_M = (2.2, 3.2)
+"""Range of a backdrop wall's distance from the table centre, metres: beyond the cameras the
+viewpoint sampler draws (0.3-1.3 m from the target plus the env's moves; the farthest of
+48,000 sampled cameras was 1.89 m from the table centre, horizontally)."""
 
 
 def _add_random_material(spec: mujoco.MjSpec, name: str, size: int, texrepeat) -> None:
@@ -285,7 +290,7 @@ def _add_random_material(spec: mujoco.MjSpec, name: str, size: int, texrepeat) -
 
 def build_spec(
     target: ObjectModel, config: SceneConfig
-) -> tuple[mujoco.MjSpec, list[str], list[str]]:
+) -> tuple[mujoco.MjSpec, list[str], list[str], list[str]]:
     """The scene's ``MjSpec``: statics, the target and the distractor pool (not compiled).
 
     Args:
@@ -293,9 +298,10 @@ def build_spec(
         config: the scene settings (image size, table, shadows, field of view, pool).
 
     Returns:
-        ``(spec, table_materials, pool)``: the spec, the table material names (randomised at
-        reset) and the distractor body names (``d_<builtin>``, ``prim_<shape>``, ``bop_<id>``,
-        then ``look_<k>``).
+        ``(spec, table_materials, pool, textured)``: the spec, the table material names
+        (randomised at reset), the distractor body names (``d_<builtin>``, ``prim_<shape>``,
+        ``bop_<id>``, then ``look_<k>``) and those of them drawn through a baked texture (not
+        recoloured at reset).
     """
     from envs.objects import builtin_object, builtin_object_names
 
@@ -320,14 +326,17 @@ def build_spec(
     for name, geom_type, size in PRIMITIVES:
         _add_primitive_body(spec, name, geom_type, size)
         pool.append(name)
+    textured: list[str] = []
     for obj in bop_distractors(config.distractor_models_dir, target.obj_id):
         name = f"bop_{obj.obj_id}"  # drawn in its own vertex colours, not recoloured
         _add_object_body(spec, name, obj, GROUP_DISTRACTOR, texture=True)
         pool.append(name)
+        if vertex_colors(obj) is not None:
+            textured.append(name)
     for k in range(config.target_lookalikes):  # copies of the target, recoloured at reset
         _add_object_body(spec, f"look_{k}", target, GROUP_DISTRACTOR)
         pool.append(f"look_{k}")
-    return spec, table_materials, pool
+    return spec, table_materials, pool, textured
 
 
 def bop_distractors(models_dir: str | None, target_obj_id: int) -> list[ObjectModel]:

@@ -60,7 +60,11 @@ def _colour(rng: np.random.Generator) -> np.ndarray:
 
 
 def _value_noise(rng: np.random.Generator, size: int, octaves: int = 4) -> np.ndarray:
-    """(size, size) noise in [0, 1]: lattices of 2^k + 2 cells resized bicubically, summed."""
+    """(size, size) value noise in [0, 1], stretched between its 1st and 99th percentiles.
+
+    Random lattices of ``base * 2^k + 1`` points per edge, resized bicubically, summed with
+    decaying amplitudes.
+    """
     total = np.zeros((size, size), np.float32)
     amp, norm = 1.0, 0.0
     base = int(rng.integers(2, 6))

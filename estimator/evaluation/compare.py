@@ -85,7 +85,7 @@ def compare(
     for name, keys in splits.items():
         sa = np.array([float(a[k]["success"]) for k in keys])
         sb = np.array([float(b[k]["success"]) for k in keys])
-        groups = [(*k[:3], a[k].get("group") or k[3]) for k in keys]  # PairResult.group
+        groups = [(*k[:3], str(a[k].get("group") or k[3])) for k in keys]  # PairResult.group
         rows.append(
             Comparison(
                 name,

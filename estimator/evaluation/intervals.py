@@ -125,11 +125,14 @@ def mean_over_strata(
     """The mean over strata of each stratum's mean, with a stratified bootstrap interval.
 
     Table I's "mean over objects": each object (stratum) counts once, whatever its number of
-    pairs; the bootstrap resamples the groups (scenes) within each stratum independently.
+    pairs. Where the strata have their own groups (each object its own rendered scenes), the
+    bootstrap resamples each stratum's groups independently; where every stratum has the
+    same groups (several objects scored on the same real frames), one draw of those groups
+    serves every stratum, so what the objects share is resampled together.
 
     Args:
         values: (n,) per-pair values.
-        groups: (n,) group labels (scenes), nested in the strata.
+        groups: (n,) group labels (scenes), nested in the strata or shared by all of them.
         strata: (n,) stratum labels (objects).
         n_boot: bootstrap resamples.
         seed: the resampling seed.
@@ -147,18 +150,34 @@ def mean_over_strata(
     keys = np.asarray([str(s) for s in strata])
     if keys.shape != values.shape:
         raise ValueError(f"strata: expected {values.shape[0]} labels, got {keys.shape[0]}")
-    groups = list(groups)
+    groups = [str(g) for g in groups]
     if len(groups) != values.size:
         raise ValueError(f"groups: expected {values.size} labels, got {len(groups)}")
     rng = np.random.default_rng(seed)
-    point, boots, n_groups = [], [], 0
-    for s in np.unique(keys):
-        sel = np.nonzero(keys == s)[0]
-        sums, counts = _grouped(values[sel], [groups[i] for i in sel])
-        idx = rng.integers(0, len(sums), (n_boot, len(sums)))  # (n_boot, G_s)
-        boots.append(sums[idx].sum(1) / counts[idx].sum(1))  # (n_boot,)
-        point.append(values[sel].mean())
-        n_groups += len(sums)
+    names = np.unique(keys)
+    sel = {s: np.nonzero(keys == s)[0] for s in names}
+    label_sets = {s: frozenset(groups[i] for i in sel[s]) for s in names}
+    shared = len(names) > 1 and len(set(label_sets.values())) == 1
+    point, boots = [], []
+    if shared:  # one draw of the common groups for every stratum
+        labels = sorted(label_sets[names[0]])
+        pos = {g: k for k, g in enumerate(labels)}
+        idx = rng.integers(0, len(labels), (n_boot, len(labels)))  # (n_boot, G)
+        for s in names:
+            g = np.array([pos[groups[i]] for i in sel[s]])
+            sums = np.bincount(g, weights=values[sel[s]], minlength=len(labels))
+            counts = np.bincount(g, minlength=len(labels)).astype(np.float64)
+            boots.append(sums[idx].sum(1) / np.maximum(counts[idx].sum(1), 1e-12))
+            point.append(values[sel[s]].mean())
+        n_groups = len(labels)
+    else:
+        n_groups = 0
+        for s in names:
+            sums, counts = _grouped(values[sel[s]], [groups[i] for i in sel[s]])
+            idx = rng.integers(0, len(sums), (n_boot, len(sums)))  # (n_boot, G_s)
+            boots.append(sums[idx].sum(1) / counts[idx].sum(1))  # (n_boot,)
+            point.append(values[sel[s]].mean())
+            n_groups += len(sums)
     means = np.mean(boots, axis=0)  # (n_boot,)
     a = (1.0 - level) / 2.0
     lo, hi = np.quantile(means, [a, 1.0 - a])

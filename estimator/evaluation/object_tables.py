@@ -58,7 +58,7 @@ def number(x: Any) -> float:
 
 def _scene(r: Record) -> tuple:
     """The bootstrap's resampling unit: ``PairResult.group`` (the scene when absent)."""
-    return (r.get("dataset", ""), r["split"], r.get("group") or r["scene_id"])
+    return (r.get("dataset", ""), r["split"], str(r.get("group") or r["scene_id"]))
 
 
 def _interval(values: Sequence[float], sel: Sequence[Record], by_object: bool) -> Interval:
@@ -86,6 +86,12 @@ def _strata(records: Sequence[Record]) -> list[tuple[str, str, list[Record], boo
     One per split and object, then a "mean over N objects" block per split name when there
     are several objects.
     """
+    seen = set()
+    for r in records:
+        k = (*pair_key(r), r["method"])
+        if k in seen:
+            raise ValueError(f"records: pair {k} appears twice (the same results.json twice?)")
+        seen.add(k)
     out = []
     keys = sorted({(r.get("dataset", ""), r["split"], r["obj_name"]) for r in records})
     for dataset, split, name in keys:
@@ -200,7 +206,8 @@ def keypoint_table(records: Sequence[Record], title: str = "Table II") -> Table:
 def coarse_fine_table(records: Sequence[Record], title: str = "Table III") -> Table:
     """Table III: ours coarse vs coarse + fine.
 
-    Recall (%) with intervals, median ADD(-S) (cm), and the paired difference of recall.
+    Recall (%) with intervals, median ADD(-S) (cm; a mean row: the mean of the objects'
+    medians), and the paired difference of recall.
     """
     present = {r["method"] for r in records}
     if not {"ours", "ours_coarse"} <= present:
@@ -212,7 +219,10 @@ def coarse_fine_table(records: Sequence[Record], title: str = "Table III") -> Ta
         for m in ("ours_coarse", "ours"):
             ms = [r for r in sel if r["method"] == m]
             cells.append(_interval([_success(r) for r in ms], ms, by_obj).format())
-            cells.append(f"{100.0 * float(np.median([number(r['add']) for r in ms])):.2f}")
+            objs = sorted({r["obj_name"] for r in ms})  # the mean row: the objects' medians
+            med = np.mean([np.median([number(r["add"]) for r in ms if r["obj_name"] == o])
+                           for o in objs])  # fmt: skip
+            cells.append(f"{100.0 * float(med):.2f}")
         n = sum(1 for r in sel if r["method"] == "ours")
         row += [n, *cells, _diff_cell(sel, "ours", "ours_coarse", _success, by_obj)]
         rows.append(row)

@@ -41,8 +41,8 @@ class PairResult(NamedTuple):
             not found).
         depth_m: the object centre's true depth in the reference camera, metres.
         group: the bootstrap's resampling unit (its intervals): the scene (``"<scene_id>"``),
-            or for pairs listed in a ``pairs.json`` the reference image
-            (``"<scene_id>/<im_id>"``: one scene of real frames holds them all).
+            or for pairs listed in a ``pairs.json`` the connected component of the images
+            they share (``"<scene_id>/<image id>"``; one scene of real frames holds them all).
     """
 
     dataset: str

@@ -136,7 +136,7 @@ def evaluate_split(
             continue
         T_gt = np.asarray(pair.T_ref_obj, np.float64)
         kp_gt = transform_points(T_gt, kp_obj)
-        group = f"{pair.ref.scene_id}" + (f"/{pair.ref.im_id}" if pairs.listed else "")
+        group = pairs.groups[i] if pairs.groups else str(pair.ref.scene_id)
         vf = math.nan if pair.ref.visib_fract is None else float(pair.ref.visib_fract)
         for name, method in methods.items():
             t0 = time.perf_counter()

@@ -26,6 +26,7 @@ __all__ = [
     "SplitPairs",
     "check_split_object",
     "dataset_obj_ids",
+    "image_components",
     "index_split",
     "listed_pairs",
     "load_pair",
@@ -49,10 +50,11 @@ class SplitPairs:
             ``bop.ViewMeta``, ``T_query_ref`` (4, 4) float64), no pixels.
         num_skipped: corrupt or missing files skipped (``skip_bad``): scenes whose JSONs
             failed plus pairs whose images failed.
-        listed: the pairs are the ones a scene's ``pairs.json`` lists (real frames), not
+        listed: some scene lists its pairs in ``pairs.json`` (real frames): those pairs, not
             adjacent views.
         num_disagreeing: listed pairs left out because the object's own ground-truth motion
             disagrees with the pair's ``T_query_ref`` (:func:`motion_agrees`).
+        groups: each pair's bootstrap resampling unit (``index_split``); None: its scene.
     """
 
     split_dir: Path
@@ -61,6 +63,7 @@ class SplitPairs:
     num_skipped: int = 0
     listed: bool = False
     num_disagreeing: int = 0
+    groups: list | None = None
 
     def __len__(self) -> int:
         """The number of indexed pairs."""
@@ -126,13 +129,41 @@ def listed_pairs(
     return out, disagreeing
 
 
+def image_components(pairs: list[dict]) -> dict[int, int]:
+    """Connected components of the images that listed pairs share (union-find).
+
+    Two pairs that share an image (as reference or query) are not independent; a bootstrap
+    that resamples components keeps them together.
+
+    Args:
+        pairs: ``pairs.json`` entries (``ref``, ``query`` image ids).
+
+    Returns:
+        ``{image id: component id}`` (the smallest image id of the component).
+    """
+    parent: dict[int, int] = {}
+
+    def find(x: int) -> int:
+        parent.setdefault(x, x)
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for p in pairs:
+        a, b = find(int(p["ref"])), find(int(p["query"]))
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    return {i: find(i) for i in list(parent)}
+
+
 def index_split(split_dir: str | Path, obj_id: int, skip_bad: bool = False) -> SplitPairs:
     """Index the pairs of one object in a split (JSONs only).
 
-    The pairs are adjacent views of each scene, except in a split whose scenes list their
-    pairs in ``pairs.json`` (real frames): those pairs, where the object's own motion agrees
-    with the listed camera motion within 1 cm (:func:`listed_pairs`; the object's points
-    from the split's models folder).
+    The pairs are adjacent views of each scene, except in a scene that lists its pairs in
+    ``pairs.json`` (real frames): those pairs, where the object's own motion agrees with the
+    listed camera motion within 1 cm (:func:`listed_pairs`; the object's points from the
+    split's models folder).
 
     Args:
         split_dir: a BOP split folder.
@@ -140,10 +171,23 @@ def index_split(split_dir: str | Path, obj_id: int, skip_bad: bool = False) -> S
         skip_bad: skip scenes with corrupt JSONs with a counted warning instead of failing.
 
     Returns:
-        SplitPairs with ``num_skipped`` the scenes skipped.
+        SplitPairs with ``num_skipped`` the scenes skipped and ``groups`` the bootstrap's
+        resampling units: the scene, or in a listed scene the connected component of the
+        images its pairs share (``"<scene_id>/<smallest image id>"``).
     """
     scenes = bop.list_scene_dirs(split_dir)
-    if scenes and all((s / PAIRS_FILE).is_file() for s in scenes):
+    listed = [s for s in scenes if (s / PAIRS_FILE).is_file()]
+    adjacent = [s for s in scenes if not (s / PAIRS_FILE).is_file()]
+    index, groups, disagreeing, skipped = [], [], 0, 0
+    if adjacent:
+        with warnings.catch_warnings():
+            if skip_bad:
+                warnings.simplefilter("always")
+            ds = PairDataset(adjacent, int(obj_id), skip_bad=skip_bad)
+        index += ds.pairs
+        groups += [str(p.ref.scene_id) for p in ds.pairs]
+        skipped += ds.num_skipped
+    if listed:
         models = models_dir_for(split_dir)
         if models is None:
             raise ValueError(
@@ -151,17 +195,22 @@ def index_split(split_dir: str | Path, obj_id: int, skip_bad: bool = False) -> S
                 "the split (models/models_info.json) for the motion check"
             )
         points = np.asarray(ObjectModel.from_bop(models, int(obj_id)).points)[::10]
-        index, disagreeing = [], 0
-        for s in scenes:
-            pairs, n = listed_pairs(s, obj_id, points)
+        for scene in listed:
+            try:
+                pairs, n = listed_pairs(scene, obj_id, points)
+                comp = image_components(bop.load_json(scene / PAIRS_FILE))
+            except BAD_INPUT as e:
+                if not skip_bad:
+                    raise
+                skipped += 1
+                warnings.warn(f"skipped scene (skip_bad): {e}", stacklevel=2)
+                continue
             index += pairs
+            groups += [f"{p.ref.scene_id}/{comp[p.ref.im_id]}" for p in pairs]
             disagreeing += n
-        return SplitPairs(Path(split_dir), int(obj_id), index, 0, True, disagreeing)
-    with warnings.catch_warnings():
-        if skip_bad:
-            warnings.simplefilter("always")
-        ds = PairDataset([split_dir], int(obj_id), skip_bad=skip_bad)
-    return SplitPairs(Path(split_dir), int(obj_id), ds.pairs, ds.num_skipped)
+    return SplitPairs(
+        Path(split_dir), int(obj_id), index, skipped, bool(listed), disagreeing, groups
+    )
 
 
 def load_pair(entry: Any, obj_id: int) -> Pair:

@@ -240,6 +240,11 @@ class TwoViewEstimator(nn.Module):
         """
         reg = self.sampled_registration()
         size = (self.config.image_width, self.config.image_height)
+        if reg is not None and tuple(field_size) != size:
+            raise ValueError(
+                f"field_size: the registered ('strided') maps are at the input size {size}, "
+                f"got {tuple(field_size)}"
+            )
         Kt = torch.as_tensor(np.asarray(K, np.float64))
         return volume.map_intrinsics(Kt, size, tuple(field_size), reg and reg[0]).numpy()
 

@@ -42,8 +42,8 @@ def _pvnet_poses(model: TwoViewEstimator, out) -> np.ndarray:
     """(B, 4, 4) PVNet poses of a batch (NaN where nothing is found).
 
     Keypoints voted in each reference crop's maps, then EPnP + iterative PnP through the
-    intrinsics of those maps (``TwoViewEstimator.field_intrinsics``; the maps may be coarser
-    than the crop).
+    intrinsics of those maps (``TwoViewEstimator.field_intrinsics``: the crop's, for this
+    feature net's full-resolution maps; another net's maps could be coarser).
     """
     from estimator.baselines.pnp import monocular_pnp
     from estimator.baselines.voting import vote_keypoints_2d

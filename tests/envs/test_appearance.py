@@ -43,8 +43,9 @@ def test_atlas_gives_each_face_its_interpolated_vertex_colours(odd):
     baked = bake_vertex_colors(mesh.vertices, faces, colors)
     tc = baked.texcoords[baked.face_texcoords]  # (F, 3, 2)
     rng = np.random.default_rng(0)
-    w = rng.dirichlet((2.0, 2.0, 2.0), size=len(faces))  # inside, away from the edges
-    w = 0.7 * w + 0.1  # every weight >= 0.1
+    w = rng.dirichlet((2.0, 2.0, 2.0), size=len(faces))  # inside
+    w[::3, 0] = 0.0  # a third on an edge: the hypotenuse, shared with the cell's other face
+    w[1::3, 1] = 0.0
     w /= w.sum(1, keepdims=True)
     uv = np.einsum("fk,fkc->fc", w, tc)
     want = np.einsum("fk,fkc->fc", w, colors[faces][:, :, :3].astype(np.float64))

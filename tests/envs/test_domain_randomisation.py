@@ -11,7 +11,7 @@ import trimesh
 from envs.camera import look_at
 from envs.scene import SceneConfig, TabletopScene
 from envs.scene_config import load_scene_config
-from envs.scene_spec import bop_distractors
+from envs.scene_spec import WALL_DISTANCE_M, bop_distractors
 from envs.textures import TEXTURE_KINDS, random_texture
 
 REPO = Path(__file__).resolve().parents[2]
@@ -73,7 +73,7 @@ def test_realistic_scene_is_reproducible_and_varies_with_the_seed(tmp_path):
             on = int(m.light_active[scene._extra_light_ids].sum())
             assert 1 <= on <= 3
             walls = np.linalg.norm(m.geom_pos[scene._wall_gids][:, :2], axis=1)
-            assert np.all((walls >= 1.6) & (walls <= 2.6))
+            assert np.all((walls >= WALL_DISTANCE_M[0]) & (walls <= WALL_DISTANCE_M[1]))
             for name in ("bop_3", "bop_7"):  # their own colours: the default (material) rgba
                 body = scene._pool[scene.pool_names.index(name)]
                 np.testing.assert_allclose(m.geom_rgba[body.visual_geoms], [[0.5, 0.5, 0.5, 1]])
@@ -108,9 +108,29 @@ def test_texture_upload_reaches_the_renderer():
         assert np.abs(before - after).mean() > 10.0
 
 
+def test_textures_reach_their_own_scene_when_a_process_holds_two():
+    """A reset uploads its textures into its own renderer's OpenGL context: another scene
+    created later (its context current) must not receive them."""
+    cfg = SceneConfig(width=64, height=48, random_textures=True, texture_size=32)
+    cam = look_at(np.array([0.0, -0.05, 0.6]), np.zeros(3))
+    with TabletopScene("mug", cfg) as fresh:
+        fresh.reset(7)
+        want = fresh.render_rgb(cam).astype(int)
+    with TabletopScene("mug", cfg) as a, TabletopScene("mug", cfg) as b:
+        b.reset(2)
+        b.render_rgb(cam)
+        a.reset(7)  # b's context is the current one here
+        got = a.render_rgb(cam).astype(int)
+    assert np.abs(got - want).mean() < 0.5
+
+
 def test_settings_are_checked():
     with pytest.raises(ValueError, match="extra_lights"):
         SceneConfig(extra_lights=(3, 1))
+    with pytest.raises(ValueError, match="extra_lights"):
+        SceneConfig(extra_lights=(0, 7))  # MuJoCo draws 8 lights; key and fill take 2
+    with pytest.raises(ValueError, match="texture_size"):
+        SceneConfig(texture_size=64.0)
     with pytest.raises(ValueError, match="light_colour"):
         SceneConfig(light_colour=1.5)
     with pytest.raises(ValueError, match="texture_size"):

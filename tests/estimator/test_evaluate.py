@@ -203,7 +203,7 @@ def test_listed_pairs_of_real_frames_are_scored_where_the_object_moved_with_the_
 ):
     """A split whose scene has ``pairs.json`` (real frames) is evaluated on those pairs, not
     adjacent views; a pair whose object moved against the listed camera motion is left out;
-    intervals resample reference images (one scene holds every pair)."""
+    intervals resample the components of the images the pairs share."""
     import shutil
 
     from estimator import bop
@@ -235,4 +235,5 @@ def test_listed_pairs_of_real_frames_are_scored_where_the_object_moved_with_the_
     rep = run_evaluation([ckpt], [split], tmp_path / "out", cfg, log=lambda s: None)
     ours = [r for r in rep.results if r.method == "ours"]
     assert [(r.im_id, r.im_id_query) for r in ours] == good
-    assert {r.group for r in ours} == {f"{metas[0].scene_id}/{i}" for i, _ in good}
+    # the three listed pairs share images: one connected component, one resampling unit
+    assert {r.group for r in ours} == {f"{metas[0].scene_id}/{ids[0]}"}

@@ -75,3 +75,30 @@ def test_mean_over_strata_weighs_each_object_once():
     assert one.high - one.low == pytest.approx(base.high - base.low, abs=0.03)
     with pytest.raises(ValueError, match="strata"):
         mean_over_strata(values, groups, strata[:-1])
+
+
+def test_strata_sharing_their_groups_are_resampled_together():
+    """Objects scored on the same frames: one draw of the shared groups for all of them, so
+    two objects with identical results give the interval of one (independent draws would
+    average two draws and narrow it)."""
+    from estimator.evaluation.intervals import bootstrap_mean, mean_over_strata
+
+    rng = np.random.default_rng(0)
+    v = rng.integers(0, 2, 40).astype(float)
+    g = [i // 4 for i in range(40)]
+    one = bootstrap_mean(v, g, n_boot=500, seed=3)
+    both = mean_over_strata(np.r_[v, v], g + g, ["x"] * 40 + ["y"] * 40, n_boot=500, seed=3)
+    assert both.value == one.value and both.groups == 10
+    assert abs(both.low - one.low) < 1e-12 and abs(both.high - one.high) < 1e-12
+    apart = mean_over_strata(
+        np.r_[v, v], g + [x + 100 for x in g], ["x"] * 40 + ["y"] * 40, n_boot=500, seed=3
+    )
+    assert apart.high - apart.low < one.high - one.low  # own scenes: independent draws
+
+
+def test_image_components_join_pairs_that_share_an_image():
+    from estimator.evaluation.splits import image_components
+
+    comp = image_components([{"ref": 3, "query": 36}, {"ref": 36, "query": 8},
+                             {"ref": 50, "query": 51}])  # fmt: skip
+    assert comp[3] == comp[36] == comp[8] == 3 and comp[50] == comp[51] == 50
