@@ -145,6 +145,7 @@ def training_checkpoint(
     best: float,
     best_step: int,
     cfg: TrainConfig,
+    best_mean_add: float = float("inf"),
 ) -> dict:
     """The checkpoint dict of a run at ``step`` (see the module docstring).
 
@@ -156,6 +157,7 @@ def training_checkpoint(
         best: best validation accuracy so far (-1 when never validated).
         best_step: step of ``best`` (-1 when never validated).
         cfg: the run's config.
+        best_mean_add: the mean ADD(-S) of that validation (ties of ``best`` are broken by it).
 
     Returns:
         A dict that ``torch.load(weights_only=True)`` reads back.
@@ -168,6 +170,7 @@ def training_checkpoint(
         "scheduler": scheduler.state_dict(),
         "step": int(step),
         "best_metric": float(best),
+        "best_mean_add": float(best_mean_add),
         "best_step": int(best_step),
         "rng": capture_rng_state(),
         "train_config": cfg.to_dict(),

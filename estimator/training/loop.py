@@ -60,6 +60,23 @@ from estimator.training.validation import ValResult, validate
 __all__ = ["TrainResult", "lr_factor", "train"]
 
 
+def is_better(accuracy: float, mean_add: float, best: float, best_add: float) -> bool:
+    """Whether a validation beats the best so far.
+
+    Higher accuracy wins; the same accuracy with a lower mean ADD(-S) wins too, so a run
+    still at 0 % keeps its improving checkpoints instead of its first.
+
+    Example:
+        >>> is_better(0.0, 0.05, 0.0, 0.09), is_better(0.2, 0.5, 0.1, 0.01)
+        (True, True)
+        >>> is_better(0.1, 0.5, 0.1, 0.4)
+        False
+    """
+    if accuracy != accuracy:  # NaN: no validation pairs
+        return False
+    return accuracy > best or (accuracy == best and mean_add < best_add)
+
+
 def lr_factor(step: int, warmup_steps: int, total_steps: int, min_ratio: float) -> float:
     """Multiplier of the peak LR at ``step``: linear warmup, then cosine to ``min_ratio``.
 
@@ -196,7 +213,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: lr_factor(s, cfg.warmup_steps, cfg.steps, cfg.min_lr_ratio)
     )
-    step, best, best_step = 0, -1.0, -1
+    step, best, best_step, best_add = 0, -1.0, -1, math.inf
     if resume:
         ckpt = load_checkpoint(last_path, map_location="cpu")
         check_resume_compatible(ckpt, cfg, est_cfg)
@@ -208,6 +225,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
             float(ckpt["best_metric"]),
             int(ckpt["best_step"]),
         )
+        best_add = float(ckpt.get("best_mean_add", math.inf))  # absent before it was kept
         restore_rng_state(ckpt["rng"])  # rank 0's states
         if distributed:  # distinct augmentation streams per rank after the restore
             torch.manual_seed(cfg.seed + 1 + rank + 7919 * step)
@@ -279,11 +297,11 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
                     writer.add_scalar("val/mean_add", last_val.mean_add, step)
                     for k, v in last_val.losses.items():
                         writer.add_scalar(f"val/{k}", v, step)
-                    if last_val.accuracy > best:
-                        best, best_step = last_val.accuracy, step
+                    if is_better(last_val.accuracy, last_val.mean_add, best, best_add):
+                        best, best_step, best_add = last_val.accuracy, step, last_val.mean_add
                         atomic_torch_save(
                             training_checkpoint(
-                                model, optimizer, scheduler, step, best, best_step, cfg
+                                model, optimizer, scheduler, step, best, best_step, cfg, best_add
                             ),
                             best_path,
                         )

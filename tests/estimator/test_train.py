@@ -314,3 +314,13 @@ def test_augment_config_reaches_the_training_data(tmp_path):
     assert load_config(REPO / "configs" / "estimator_fast.yaml").photometric() == AugmentConfig()
     with pytest.raises(ValueError, match="augment_config: unknown fields"):
         load_config(REPO / "configs" / "estimator_fast.yaml", {"augment_config": {"jpg": 1}})
+
+
+def test_checkpoint_selection_breaks_accuracy_ties_by_mean_add():
+    """A run still at 0 % (e.g. an early PVNet) keeps its improving checkpoint, not its first."""
+    from estimator.training.loop import is_better
+
+    assert is_better(0.0, 0.05, 0.0, 0.09) and not is_better(0.0, 0.09, 0.0, 0.05)
+    assert is_better(0.2, 0.9, 0.1, 0.01) and not is_better(0.1, 0.01, 0.2, 0.9)
+    assert is_better(0.0, 0.3, -1.0, float("inf"))  # the first validation
+    assert not is_better(float("nan"), 0.1, -1.0, float("inf"))
