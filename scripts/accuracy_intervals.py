@@ -48,8 +48,9 @@ def main() -> None:
         raise SystemExit(f"--diff: {e}") from None
     print(table.to_markdown())
     print(
-        "\n2000 bootstrap resamples of scenes (of reference images for pairs listed in a "
-        "pairs.json), seed 0; a mean over objects resamples them within each object."
+        "\n2000 bootstrap resamples of scenes (for pairs listed in a pairs.json: of the groups "
+        "of pairs that share images), seed 0; a mean over objects resamples them within each "
+        "object (together where the objects share them)."
     )
 
 
