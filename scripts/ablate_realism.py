@@ -3,8 +3,8 @@
     python scripts/ablate_realism.py --object lmo:1 --config configs/estimator_fast_lmo_ape.yaml \
         --plain-data data/lmo-ape-wild --steps 6000
 
-Every row renders the training splits (``train``, ``train_occluded``, ``val``: the same
-seeds, cameras and counts as the plain data of ``--plain-data``) with the row's
+Every row renders the training splits (``train``, ``train_occluded``, ``val`` of
+``scripts/render_wild.py``: the seeds, cameras and counts of the plain data) with the row's
 ``SceneConfig`` settings into ``<data>/<row>``, trains the estimator config with the row's
 ``TrainConfig`` changes into ``<runs>/<row>``, and scores it (ours coarse + fine, and coarse
 only) on the real development pairs (``--real``) and the plain held-out renders
@@ -56,15 +56,6 @@ SENSOR = {"augment_config": {"channel_gain": 0.15, "gamma": 0.2, "motion_blur_pr
                              "jpeg_prob": 0.3}}  # fmt: skip
 """The ``sensor`` row's ``TrainConfig`` change."""
 
-SPLITS = (
-    ("train", ["--scenes", "600", "--views", "10", "--env-move-prob", "0.25", "--lookalikes",
-               "1", "--min-visib", "0.05"]),
-    ("train_occluded", ["--occluded", "--seed", "500000", "--scenes", "200", "--views", "10",
-                        "--env-move-prob", "0.25", "--lookalikes", "1"]),
-    ("val", ["--seed", "700000", "--scenes", "20", "--views", "10", "--env-move-prob", "0"]),
-)  # fmt: skip
-"""The training splits, rendered as the plain data was (README, "Training")."""
-
 
 def rows(realism_file: str = REALISM) -> dict[str, tuple[dict, dict]]:
     """Row name -> (``SceneConfig`` changes, ``TrainConfig`` changes)."""
@@ -85,10 +76,9 @@ def _job(name: str, scene: dict, train: dict, args: argparse.Namespace) -> list[
         res_dir.mkdir(parents=True, exist_ok=True)
         scene_file = res_dir / "scene.yaml"
         atomic_write_text(scene_file, yaml.safe_dump(scene))
-        for split, flags in SPLITS:
-            cmds.append([sys.executable, "scripts/render_dataset.py", "--out", str(data),
-                         "--object", args.object, "--split", split, *flags,
-                         "--scene-config", str(scene_file), "--no-progress-bar"])  # fmt: skip
+        cmds.append([sys.executable, "scripts/render_wild.py", "--out", str(data),
+                     "--object", args.object, "--splits", "train", "train_occluded", "val",
+                     "--scene-config", str(scene_file)])  # fmt: skip
     if not (run_dir / "estimator.pt").exists():
         base = yaml.safe_load(Path(args.config).read_text())
         merged = merge_overrides(

@@ -26,6 +26,8 @@ Rows:
   baseline_seed1    the baseline with seed 1 (init, data order, augmentation): how far two
                     trainings of the same config land apart, which the intervals over test
                     scenes do not include
+  fine_05cm         the paper's 0.5 cm fine cells over the shipped 1.5 d cube (issue 15)
+  fine_05cm_1d      0.5 cm fine cells over a 1.0 d cube
 and any combination named with ``--combine NAME=change+change+...`` (e.g. the changes that
 won alone), trained and scored the same way.
 """
@@ -56,6 +58,12 @@ VARIANTS: dict[str, dict] = {
         "estimator": {"kl_direction": "paper", "kl_keypoint_reduction": "sum", "beta3": 0.02}
     },
     "baseline_seed1": {"seed": 1},
+    # issue 15: the paper's 0.5 cm fine cells, over the shipped 1.5 d (38^3 cells for the mug,
+    # 13x the shipped 16^3) and over 1.0 d (25^3, 3.8x)
+    "fine_05cm": {"estimator": {"fine_shape": None, "fine_spacing": 0.005}},
+    "fine_05cm_1d": {
+        "estimator": {"fine_shape": None, "fine_spacing": 0.005, "fine_range_factor": 1.0}
+    },
 }
 """Rows that vary a change (not part of ``all``)."""
 

@@ -171,8 +171,8 @@ def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):
     plain = SceneConfig()
     for name, (scene, train) in rows.items():
         cmds = ablr._job(name, scene, train, args)
-        renders = [c for c in cmds if "scripts/render_dataset.py" in c]
-        assert len(renders) == (3 if scene else 0), name
+        renders = [c for c in cmds if "scripts/render_wild.py" in c]
+        assert len(renders) == (1 if scene else 0), name
         if scene:
             sc = load_scene_config(renders[0][renders[0].index("--scene-config") + 1])
             changed = {f.name for f in dataclasses.fields(SceneConfig)
