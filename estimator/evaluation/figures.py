@@ -53,8 +53,12 @@ def plot_accuracy_vs(
     path: str | Path,
     xlabel: str,
     title: str,
+    bands: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None,
 ) -> Path:
-    """Plot binned accuracy curves (one per method) to a PNG (matplotlib Agg, atomic write)."""
+    """Plot binned accuracy curves (one per method) to a PNG (matplotlib Agg, atomic write).
+
+    ``bands``: per method, (low, high) per bin (%, NaN for none), drawn as a shaded interval.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,7 +69,10 @@ def plot_accuracy_vs(
     fig, ax = plt.subplots(figsize=(6, 4))
     for m, accs in curves.items():
         y = np.array([np.nan if a is None else a for a in accs], float)
-        ax.plot(centres, y, marker="o", label=m)
+        (line,) = ax.plot(centres, y, marker="o", label=m)
+        if bands and m in bands:
+            lo, hi = (np.asarray(b, float) for b in bands[m])
+            ax.fill_between(centres, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("ADD(-S) < 0.1d (%)")
     ax.set_ylim(-2, 102)

@@ -275,28 +275,12 @@ def plot_occlusion_curves(
     path: str | Path,
     title: str,
 ) -> Path:
-    """Fig. 4 with 95 % interval bands, as a PNG (matplotlib Agg, atomic write)."""
-    import matplotlib
+    """Fig. 4 with 95 % interval bands, as a PNG (``figures.plot_accuracy_vs``)."""
+    from estimator.evaluation.figures import plot_accuracy_vs
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    def pct(curve: Sequence[Interval | None], k: int) -> list[float]:
+        return [np.nan if c is None else 100.0 * c[k] for c in curve]
 
-    from estimator.evaluation.figures import save_figure
-
-    edges = np.asarray(edges, float)
-    centres = 0.5 * (edges[1:] + edges[:-1])
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for m, curve in curves.items():
-        y, lo, hi = (
-            np.array([np.nan if c is None else 100.0 * c[k] for c in curve]) for k in range(3)
-        )
-        (line,) = ax.plot(centres, y, marker="o", label=m)
-        ax.fill_between(centres, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
-    ax.set_xlabel("invisible surface (%)")
-    ax.set_ylabel("ADD(-S) < 0.1 d (%)")
-    ax.set_ylim(-2, 102)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    return save_figure(fig, Path(path))
+    accs = {m: [None if c is None else 100.0 * c.value for c in cv] for m, cv in curves.items()}
+    bands = {m: (pct(cv, 1), pct(cv, 2)) for m, cv in curves.items()}
+    return plot_accuracy_vs(accs, edges, path, "invisible surface (%)", title, bands)
