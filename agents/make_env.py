@@ -148,3 +148,24 @@ def make_vec_env(
     vec_env: VecEnv = SubprocVecEnv(fns, start_method=start_method) if subproc else DummyVecEnv(fns)
     vec_env.seed(seed)
     return vec_env
+
+
+def load_env_kwargs(path: str | os.PathLike[str] | None, **overrides: Any) -> dict[str, Any]:
+    """Env settings (``gym.make`` keyword arguments) from a YAML mapping, then ``overrides``.
+
+    Args:
+        path: YAML file of ``TabletopEnv`` settings (``yaml.safe_load``; ``scene_config`` may
+            be a mapping of ``SceneConfig`` fields), or None for the defaults.
+        **overrides: settings that win over the file's (None values are dropped).
+
+    Returns:
+        The keyword arguments.
+    """
+    import yaml
+
+    values: dict[str, Any] = {}
+    if path is not None:
+        values = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: expected a mapping of env settings, got {type(values)}")
+    return {**values, **{k: v for k, v in overrides.items() if v is not None}}

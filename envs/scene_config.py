@@ -156,11 +156,12 @@ def load_scene_config(path: str | os.PathLike | None, **fields) -> SceneConfig:
         values = yaml.safe_load(Path(path).read_text()) or {}
         if not isinstance(values, dict):
             raise ValueError(f"{path}: expected a mapping of SceneConfig fields")
+    values = {**values, **fields}
     known = {f.name for f in dataclasses.fields(SceneConfig)}
     unknown = sorted(set(values) - known)
     if unknown:
         raise ValueError(
-            f"{path}: unknown SceneConfig fields {unknown}; expected some of {sorted(known)}"
+            f"{path or 'scene_config'}: unknown SceneConfig fields {unknown}; "
+            f"expected some of {sorted(known)}"
         )
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
-    return SceneConfig(**{**values, **fields})
+    return SceneConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})

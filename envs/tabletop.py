@@ -34,9 +34,11 @@ estimator            "analytic"                     "analytic" (the SURROGATE er
                                                     or a ``PoseEstimator`` (see
                                                     ``load_estimator``); one made for another
                                                     object -> ``ValueError``
-scene_config         None                           ``SceneConfig``; None: the estimator's
+scene_config         None                           ``SceneConfig`` or a mapping of its
+                                                    fields (a YAML config's); width and
+                                                    height not given: the estimator's
                                                     ``image_size`` or (when None) 160 x 120
-                                                    pixels, other fields default
+                                                    pixels; other fields default
 obs_size             64                             side of the "ref"/"query" observation
                                                     crops (pixels, >= 64)
 crop_scale           2.0                            crop side = crop_scale x diameter at the
@@ -118,6 +120,7 @@ estimate (see ``envs.variants``).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -129,6 +132,7 @@ from envs.camera import look_at
 from envs.objects import resolve_object
 from envs.rendering import crop_square, draw_model_points, put_label, tile_horizontal
 from envs.scene import SceneConfig, TabletopScene
+from envs.scene_config import load_scene_config
 from envs.viewpoints import ViewpointConfig, place_camera, sample_camera
 from estimator import metrics
 from estimator.geometry import invert_transform, project, relative_pose, transform_points
@@ -175,7 +179,7 @@ class TabletopEnv(gym.Env):
         self,
         object: str | Path | ObjectModel = "mug",  # noqa: A002 (the documented setting name)
         estimator: Any = "analytic",
-        scene_config: SceneConfig | None = None,
+        scene_config: SceneConfig | Mapping[str, Any] | None = None,
         obs_size: int = 64,
         crop_scale: float = 2.0,
         max_baseline: float = 0.3,
@@ -271,9 +275,16 @@ class TabletopEnv(gym.Env):
         )
         self.estimator_kind = self.estimator.kind
         self.prior_depth = float(self.estimator.prior_depth)
-        if scene_config is None:
+        if scene_config is None or isinstance(scene_config, Mapping):  # fields, e.g. from YAML
             W, H = self.estimator.image_size or DEFAULT_IMAGE_SIZE
-            scene_config = SceneConfig(width=W, height=H)
+            scene_config = load_scene_config(
+                None, **{"width": W, "height": H, **(scene_config or {})}
+            )
+        elif not isinstance(scene_config, SceneConfig):
+            raise ValueError(
+                f"scene_config: expected a SceneConfig, a mapping of its fields or None, "
+                f"got {type(scene_config).__name__}"
+            )
         self.scene = TabletopScene(self.object_model, scene_config)
         self.K = self.scene.K
         self._image_size = (scene_config.width, scene_config.height)

@@ -1,0 +1,281 @@
+"""The agent protocol: choose on validation episodes, compare on disjoint test episodes.
+
+Seeds: training envs use seeds < 1e6 (``agents.make_env``); the protocol's validation episodes
+are ``VAL_SEED_OFFSET + i`` and its test episodes ``TEST_SEED_OFFSET + i``, so nothing chosen
+on validation (the best fixed move, any tuned setting) is scored on the episodes that chose it.
+
+Every policy and every fixed move of ``fixed_moves`` is scored on the same episodes, one
+reset each (``agents.episode_scoring``); ``summarise`` picks the best fixed move on the
+validation episodes and tables the test episodes with 95 % bootstrap intervals, each policy
+paired against that move, with the share of the fixed-to-oracle gap it closes.
+
+The oracle is the best fixed move of each episode by reward, chosen with the ground truth:
+the upper bound of any policy that picks among the fixed moves (not of a continuous one).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from agents.episode_scoring import EpisodeScores
+from estimator.evaluation.intervals import Interval, bootstrap_mean, paired_difference
+
+VAL_SEED_OFFSET = 20_000_000
+"""Validation episode ``i`` is reset with seed ``VAL_SEED_OFFSET + i``."""
+
+TEST_SEED_OFFSET = 30_000_000
+"""Test episode ``i`` is reset with seed ``TEST_SEED_OFFSET + i``."""
+
+MAX_EPISODES_PER_SPLIT = VAL_SEED_OFFSET // 2
+"""Splits of at most this many episodes stay disjoint from each other and from training."""
+
+MOVE_DIRECTIONS: dict[str, tuple[float, float, float]] = {
+    "right": (1.0, 0.0, 0.0),
+    "down-right": (1.0, 1.0, 0.0),
+    "down": (0.0, 1.0, 0.0),
+    "down-left": (-1.0, 1.0, 0.0),
+    "left": (-1.0, 0.0, 0.0),
+    "up-left": (-1.0, -1.0, 0.0),
+    "up": (0.0, -1.0, 0.0),  # OpenCV y points down
+    "up-right": (1.0, -1.0, 0.0),
+    "forward": (0.0, 0.0, 1.0),
+    "back": (0.0, 0.0, -1.0),
+}
+"""Directions of the fixed moves in the reference camera frame (OpenCV; normalised on use):
+the 8 image-plane directions of ``StereoPose/TabletopDiscrete-v0`` (angles 0, 45, ..., 315
+degrees from +x towards +y) and along the optical axis."""
+
+MOVE_FRACTIONS: tuple[float, ...] = (1 / 6, 1 / 3, 2 / 3, 1.0)
+"""Magnitudes of the fixed moves as fractions of ``max_baseline`` (0.05-0.3 m at 0.3 m), those
+of ``TabletopDiscreteEnv``."""
+
+
+def split_seeds(split: str, n_episodes: int) -> list[int]:
+    """The reset seeds of a protocol split.
+
+    Args:
+        split: ``"val"`` or ``"test"``.
+        n_episodes: episodes in the split (1 to ``MAX_EPISODES_PER_SPLIT``).
+
+    Returns:
+        ``n_episodes`` seeds, disjoint from the other split's and from training's.
+    """
+    offsets = {"val": VAL_SEED_OFFSET, "test": TEST_SEED_OFFSET}
+    if split not in offsets:
+        raise ValueError(f"split: expected 'val' or 'test', got {split!r}")
+    if not 1 <= n_episodes <= MAX_EPISODES_PER_SPLIT:
+        raise ValueError(f"n_episodes: expected 1 to {MAX_EPISODES_PER_SPLIT}, got {n_episodes!r}")
+    return [offsets[split] + i for i in range(n_episodes)]
+
+
+def fixed_moves(
+    max_baseline: float,
+    fractions: Sequence[float] = MOVE_FRACTIONS,
+    directions: Mapping[str, Sequence[float]] | None = None,
+) -> dict[str, np.ndarray]:
+    """The fixed moves, named ``"<direction>-<cm>cm"`` (e.g. ``"up-right-10cm"``).
+
+    Each component stays within ``max_baseline`` (diagonal moves have length ``f x
+    max_baseline`` too, as in ``TabletopDiscreteEnv``).
+
+    Args:
+        max_baseline: the env's ``max_baseline``, metres.
+        fractions: magnitudes as fractions of ``max_baseline`` in (0, 1].
+        directions: name -> direction; None: ``MOVE_DIRECTIONS``.
+
+    Returns:
+        name -> (3,) displacement in the reference camera frame, metres.
+    """
+    if not (np.isfinite(max_baseline) and max_baseline > 0):
+        raise ValueError(f"max_baseline: expected > 0 metres, got {max_baseline!r}")
+    f = np.asarray(fractions, np.float64)
+    if f.ndim != 1 or f.size == 0 or np.any(~(f > 0)) or np.any(f > 1):
+        raise ValueError(f"fractions: expected fractions in (0, 1], got {fractions!r}")
+    out = {}
+    for name, u in (MOVE_DIRECTIONS if directions is None else directions).items():
+        u = np.asarray(u, np.float64)
+        u = u / np.linalg.norm(u)
+        for m in f * max_baseline:
+            out[f"{name}-{round(100 * m):d}cm"] = u * m
+    return out
+
+
+def table(records: Sequence[EpisodeScores], key: str, names: Sequence[str]) -> np.ndarray:
+    """(E, M) values of ``key`` ("reward", "add", "success", "travel_m") per episode and name."""
+    try:
+        return np.array([[float(r.moves[n][key]) for n in names] for r in records])
+    except KeyError as err:
+        raise ValueError(f"names: {err.args[0]!r} was not scored in every episode") from None
+
+
+def best_fixed(records: Sequence[EpisodeScores], move_names: Sequence[str]) -> str:
+    """The fixed move with the highest mean reward over ``records`` (choose on validation)."""
+    if not records:
+        raise ValueError("records: expected at least one episode, got none")
+    mean = table(records, "reward", move_names).mean(0)
+    return str(move_names[int(np.argmax(mean))])
+
+
+def oracle_choice(records: Sequence[EpisodeScores], move_names: Sequence[str]) -> np.ndarray:
+    """(E,) index into ``move_names`` of each episode's best move by reward (ground truth)."""
+    return table(records, "reward", move_names).argmax(1)
+
+
+class PolicyRow(NamedTuple):
+    """One row of the protocol's table (intervals over episodes)."""
+
+    name: str
+    reward: Interval
+    success: Interval
+    mean_add_m: float
+    mean_travel_m: float
+
+
+class Comparison(NamedTuple):
+    """``name`` against the best fixed move, paired over the same test episodes.
+
+    Attributes:
+        name: the policy.
+        reward: mean reward difference (policy - best fixed) with its interval.
+        success: success-rate difference (fractions).
+        gap_fraction: (policy - best fixed) / (oracle - best fixed) in mean reward, with a
+            paired bootstrap interval; NaN where the oracle is no better than the fixed move.
+    """
+
+    name: str
+    reward: Interval
+    success: Interval
+    gap_fraction: Interval
+
+
+def gap_fraction(
+    policy: np.ndarray, fixed: np.ndarray, oracle: np.ndarray, n_boot: int = 2000, seed: int = 0
+) -> Interval:
+    """``(mean(policy) - mean(fixed)) / (mean(oracle) - mean(fixed))`` with a paired bootstrap.
+
+    Args:
+        policy: (E,) the policy's per-episode rewards.
+        fixed: (E,) the fixed move's, on the same episodes.
+        oracle: (E,) the oracle's, on the same episodes.
+        n_boot: bootstrap resamples (episodes resampled jointly for the three).
+        seed: the resampling seed.
+
+    Returns:
+        The fraction of the fixed-to-oracle gap the policy closes (NaN bounds where a resample
+        has no gap).
+    """
+    p, f, o = (np.asarray(x, np.float64) for x in (policy, fixed, oracle))
+    if not (p.shape == f.shape == o.shape) or p.ndim != 1 or p.size == 0:
+        raise ValueError(f"policy, fixed, oracle: expected equal (E,) shapes, got {p.shape}, "
+                         f"{f.shape}, {o.shape}")  # fmt: skip
+
+    def ratio(idx: np.ndarray) -> np.ndarray:
+        gap = o[idx].mean(-1) - f[idx].mean(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(gap > 0, (p[idx].mean(-1) - f[idx].mean(-1)) / gap, np.nan)
+
+    value = float(ratio(np.arange(p.size)))
+    idx = np.random.default_rng(seed).integers(0, p.size, (n_boot, p.size))
+    boots = ratio(idx)
+    if np.isnan(boots).any():
+        lo = hi = float("nan")
+    else:
+        lo, hi = (float(x) for x in np.quantile(boots, [0.025, 0.975]))
+    return Interval(value, lo, hi, int(p.size), int(p.size))
+
+
+class ProtocolResult(NamedTuple):
+    """What ``summarise`` returns: the choice on validation and the test table."""
+
+    best_fixed: str
+    rows: list[PolicyRow]
+    comparisons: list[Comparison]
+    n_val: int
+    n_test: int
+
+
+def summarise(
+    val: Sequence[EpisodeScores],
+    test: Sequence[EpisodeScores],
+    move_names: Sequence[str],
+    policy_names: Sequence[str],
+    n_boot: int = 2000,
+) -> ProtocolResult:
+    """The best fixed move chosen on ``val`` and every policy scored on ``test``.
+
+    Rows: each policy, the best fixed move (chosen on validation), the best fixed move on the
+    test episodes themselves (labelled as such: chosen on the episodes it is scored on), and
+    the oracle. Comparisons: each policy against the validation-chosen fixed move.
+    """
+    if not val or not test:
+        raise ValueError(f"val, test: expected episodes in both, got {len(val)} and {len(test)}")
+    overlap = sorted({r.seed for r in val} & {r.seed for r in test})
+    if overlap:
+        raise ValueError(f"val, test: share seeds {overlap[:5]}; the protocol needs them disjoint")
+    chosen = best_fixed(val, move_names)
+    seeds = [r.seed for r in test]
+    oracle = oracle_choice(test, move_names)  # (E,)
+    cols = {key: table(test, key, move_names) for key in ("reward", "add", "success", "travel_m")}
+    e = np.arange(len(test))
+
+    def row(name: str, values: Mapping[str, np.ndarray]) -> PolicyRow:
+        return PolicyRow(
+            name,
+            bootstrap_mean(values["reward"], seeds, n_boot),
+            bootstrap_mean(values["success"], seeds, n_boot),
+            float(np.mean(values["add"])),
+            float(np.mean(values["travel_m"])),
+        )
+
+    def of(name: str) -> dict[str, np.ndarray]:
+        return {k: table(test, k, [name])[:, 0] for k in cols}
+
+    on_test = best_fixed(test, move_names)
+    rows = [row(n, of(n)) for n in policy_names]
+    rows.append(row(f"{chosen} (best fixed on val)", of(chosen)))
+    if on_test != chosen:
+        rows.append(row(f"{on_test} (best fixed on these test episodes)", of(on_test)))
+    rows.append(row("oracle (best fixed move per episode, ground truth)",
+                    {k: v[e, oracle] for k, v in cols.items()}))  # fmt: skip
+    fixed_r, fixed_s = of(chosen)["reward"], of(chosen)["success"]
+    oracle_r = cols["reward"][e, oracle]
+    comparisons = []
+    for n in policy_names:
+        r, s = of(n)["reward"], of(n)["success"]
+        comparisons.append(
+            Comparison(
+                n,
+                paired_difference(r, fixed_r, seeds, n_boot),
+                paired_difference(s, fixed_s, seeds, n_boot),
+                gap_fraction(r, fixed_r, oracle_r, n_boot),
+            )
+        )
+    return ProtocolResult(chosen, rows, comparisons, len(val), len(test))
+
+
+def format_markdown(result: ProtocolResult) -> str:
+    """The test table and the paired comparisons as Markdown."""
+    lines = [
+        f"best fixed move chosen on {result.n_val} validation episodes: {result.best_fixed}",
+        "",
+        f"| policy ({result.n_test} test episodes) | mean reward | success (%) | mean ADD(-S) "
+        "| mean travel |",
+        "|---|---|---|---|---|",
+    ]
+    for r in result.rows:
+        lines.append(
+            f"| {r.name} | {r.reward.format(1.0, 3)} | {r.success.format()} | "
+            f"{100 * r.mean_add_m:.2f} cm | {r.mean_travel_m:.3f} m |"
+        )
+    lines += ["", f"| policy - {result.best_fixed} | reward | success (points) | "
+              "share of the fixed-to-oracle gap |", "|---|---|---|---|"]  # fmt: skip
+    for c in result.comparisons:
+        g = c.gap_fraction
+        gap = "n/a (no gap)" if np.isnan(g.value) else g.format(100.0, 0) + " %"
+        lines.append(f"| {c.name} | {c.reward.format(1.0, 3)} | {c.success.format()} | {gap} |")
+    lines.append("")
+    lines.append("95 % bootstrap intervals over episodes; paired over the same test episodes.")
+    return "\n".join(lines)

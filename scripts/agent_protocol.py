@@ -1,0 +1,129 @@
+"""The agent protocol: the best fixed move chosen on validation seeds, every policy on test seeds.
+
+    python scripts/agent_protocol.py --env-config configs/agent_occluded.yaml \
+        --estimator checkpoints/estimator-mug.pt --ppo checkpoints/ppo-mug.zip \
+        --scorer checkpoints/scorer-mug.pt --val-episodes 200 --test-episodes 300 \
+        --workers 2 --out results/agent-protocol
+
+1. Every fixed move (``agents.protocol.fixed_moves``: 10 directions x 4 lengths) on the
+   validation episodes (seeds 20,000,000 + i): the best by mean reward is chosen there.
+2. The fixed moves and every policy (random, heuristic, and PPO / the candidate scorer when
+   given) on the disjoint test episodes (seeds 30,000,000 + i), one reset per episode.
+3. The table with 95 % bootstrap intervals over episodes, each policy paired against the
+   validation-chosen fixed move, and the share of the fixed-to-oracle gap it closes.
+
+Each group of episodes is cached in ``--out`` (``val-moves.json``, ``test-moves.json``,
+``test-<policy>.json``, rewritten atomically every few episodes): a killed run resumes, and a
+policy added later costs only its own episodes. Writes ``protocol.json`` and ``protocol.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from agents.episode_scoring import EpisodeScores, PolicySpec, run_scoring
+from agents.make_env import load_env_kwargs
+from agents.protocol import fixed_moves, format_markdown, split_seeds, summarise
+from estimator.io import atomic_write_json, atomic_write_text
+
+
+def _merge(groups: list[list[EpisodeScores]]) -> list[EpisodeScores]:
+    """One record per episode with the moves of every group (same seeds, same order)."""
+    out = []
+    for parts in zip(*groups, strict=True):
+        seeds = {p.seed for p in parts}
+        if len(seeds) != 1:
+            raise RuntimeError(f"groups scored different episodes: {sorted(seeds)}")
+        moves = {}
+        for p in parts:
+            moves.update(p.moves)
+        out.append(EpisodeScores(parts[0].seed, moves))
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--env-config", default=None, help="YAML of env settings (default episodes)")
+    p.add_argument("--estimator", default=None, help="'analytic' or a checkpoint (wins)")
+    p.add_argument("--object", default=None, help="object name (wins over the config)")
+    p.add_argument("--ppo", default=None, help="a PPO zip for Tabletop-v0")
+    p.add_argument("--scorer", default=None, help="a candidate scorer (scripts/train_scorer.py)")
+    p.add_argument("--val-episodes", type=int, default=200)
+    p.add_argument("--test-episodes", type=int, default=300)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--n-boot", type=int, default=2000)
+    p.add_argument("--out", default="results/agent-protocol")
+    args = p.parse_args(argv)
+    env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+
+    probe = gym.make("StereoPose/Tabletop-v0", **env_kwargs)
+    max_baseline = float(probe.unwrapped.max_baseline)
+    probe.close()
+    moves = fixed_moves(max_baseline)
+    specs = {"random": PolicySpec("random"), "heuristic": PolicySpec("heuristic")}
+    for name, path in (("ppo", args.ppo), ("scorer", args.scorer)):
+        if path is not None:
+            if not Path(path).exists():
+                p.error(f"--{name}: no file {path}")
+            specs[name] = PolicySpec(name, path)
+    out = Path(args.out)
+    start = time.perf_counter()
+    val_seeds = split_seeds("val", args.val_episodes)
+    test_seeds = split_seeds("test", args.test_episodes)
+    common = {"env_kwargs": env_kwargs, "workers": args.workers}
+    print(f"validation: {len(moves)} fixed moves x {len(val_seeds)} episodes")
+    val = run_scoring(val_seeds, moves=moves, cache=out / "val-moves.json", **common)
+    print(f"test: {len(moves)} fixed moves and {list(specs)} x {len(test_seeds)} episodes")
+    groups = [run_scoring(test_seeds, moves=moves, cache=out / "test-moves.json", **common)]
+    for name, spec in specs.items():
+        groups.append(
+            run_scoring(
+                test_seeds, moves={}, specs={name: spec}, cache=out / f"test-{name}.json", **common
+            )  # fmt: skip
+        )
+    test = _merge(groups)
+    result = summarise(val, test, list(moves), list(specs), n_boot=args.n_boot)
+    text = format_markdown(result)
+    elapsed = time.perf_counter() - start
+    print(text)
+    atomic_write_text(out / "protocol.md", text + "\n")
+    atomic_write_json(
+        out / "protocol.json",
+        {
+            "env_kwargs": env_kwargs,
+            "policies": {n: list(s) for n, s in specs.items()},
+            "best_fixed": result.best_fixed,
+            "rows": [
+                {
+                    "name": r.name,
+                    "reward": r.reward._asdict(),
+                    "success": r.success._asdict(),
+                    "mean_add_m": r.mean_add_m,
+                    "mean_travel_m": r.mean_travel_m,
+                }
+                for r in result.rows
+            ],  # fmt: skip
+            "comparisons": [
+                {
+                    "name": c.name,
+                    "reward": c.reward._asdict(),
+                    "success": c.success._asdict(),
+                    "gap_fraction": c.gap_fraction._asdict(),
+                }
+                for c in result.comparisons
+            ],  # fmt: skip
+            "val_seeds": [val_seeds[0], val_seeds[-1]],
+            "test_seeds": [test_seeds[0], test_seeds[-1]],
+            "elapsed_s": elapsed,
+        },
+    )
+    print(f"{elapsed:.0f} s -> {out / 'protocol.md'}")
+
+
+if __name__ == "__main__":
+    main()

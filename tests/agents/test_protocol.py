@@ -1,0 +1,189 @@
+"""The agent protocol: seeds, fixed moves, one-reset scoring, the validation choice, intervals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from agents.episode_scoring import EpisodeScores, PolicySpec, run_scoring, score_episode
+from agents.make_env import load_env_kwargs
+from agents.policies import FixedPolicy, RandomPolicy, discrete_candidates
+from agents.protocol import (
+    TEST_SEED_OFFSET,
+    VAL_SEED_OFFSET,
+    best_fixed,
+    fixed_moves,
+    format_markdown,
+    gap_fraction,
+    split_seeds,
+    summarise,
+)
+from agents.scorer import CandidateScorer, ScorerPolicy, fit_scorer, save_scorer
+
+
+def _episode(seed, rewards: dict[str, float]) -> EpisodeScores:
+    return EpisodeScores(
+        seed,
+        {
+            n: {"reward": r, "add": 0.01 * (1 - r), "success": r > 0.5, "travel_m": 0.1,
+                "displacement_ref": [0.1, 0.0, 0.0]}
+            for n, r in rewards.items()
+        },
+    )  # fmt: skip
+
+
+def test_split_seeds_are_disjoint_and_checked():
+    val, test = split_seeds("val", 300), split_seeds("test", 300)
+    assert not set(val) & set(test)
+    assert min(val) == VAL_SEED_OFFSET and min(test) == TEST_SEED_OFFSET
+    assert min(val) >= 1_000_000  # above every training seed
+    with pytest.raises(ValueError, match="split"):
+        split_seeds("train", 3)
+    with pytest.raises(ValueError, match="n_episodes"):
+        split_seeds("val", 0)
+
+
+def test_fixed_moves_lengths_names_and_the_discrete_envs_candidates():
+    moves = fixed_moves(0.3)
+    assert len(moves) == 40
+    d = np.stack(list(moves.values()))
+    assert np.abs(d).max() <= 0.3 + 1e-12
+    np.testing.assert_allclose(np.sort(np.unique(np.round(np.linalg.norm(d, axis=1), 9))),
+                               [0.05, 0.1, 0.2, 0.3])  # fmt: skip
+    np.testing.assert_allclose(moves["up-10cm"], [0.0, -0.1, 0.0])
+    np.testing.assert_allclose(moves["back-30cm"], [0.0, 0.0, -0.3])
+    np.testing.assert_allclose(moves["down-right-5cm"], [0.05 / np.sqrt(2)] * 2 + [0.0])
+    # the 32 image-plane moves are TabletopDiscrete-v0's candidates, in its action order
+    np.testing.assert_allclose(d[:32], discrete_candidates({"estimator": "analytic"}), atol=1e-12)
+    with pytest.raises(ValueError, match="fractions"):
+        fixed_moves(0.3, fractions=(0.5, 1.5))
+    with pytest.raises(ValueError, match="max_baseline"):
+        fixed_moves(0.0)
+
+
+def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
+    # val: "a" is best; test: "b" is best, so the test table must keep "a" as the choice
+    val = [_episode(VAL_SEED_OFFSET + i, {"a": 1.0, "b": 0.0}) for i in range(4)]
+    test = [_episode(TEST_SEED_OFFSET + i, {"a": 0.2, "b": 0.6, "p": 0.4}) for i in range(5)]
+    res = summarise(val, test, ["a", "b"], ["p"], n_boot=200)
+    assert res.best_fixed == "a"
+    assert best_fixed(test, ["a", "b"]) == "b"
+    names = [r.name for r in res.rows]
+    assert names[0] == "p" and "a (best fixed on val)" in names
+    assert "b (best fixed on these test episodes)" in names
+    (cmp,) = res.comparisons
+    assert cmp.reward.value == pytest.approx(0.2)
+    # oracle = b every episode (0.6): p closes (0.4 - 0.2) / (0.6 - 0.2) = half the gap
+    assert cmp.gap_fraction.value == pytest.approx(0.5)
+    text = format_markdown(res)
+    assert "chosen on 4 validation episodes: a" in text and "| p |" in text
+    with pytest.raises(ValueError, match="disjoint"):
+        summarise(val, val, ["a", "b"], [], n_boot=10)
+
+
+def test_gap_fraction_interval_covers_and_reports_no_gap():
+    rng = np.random.default_rng(0)
+    f = rng.normal(0.0, 0.1, 400)
+    o = f + 1.0
+    p = f + 0.3 + rng.normal(0, 0.05, 400)
+    g = gap_fraction(p, f, o, n_boot=500)
+    assert g.low < 0.3 < g.high and g.high - g.low < 0.05
+    nogap = gap_fraction(p, f, f, n_boot=50)
+    assert np.isnan(nogap.value)
+    with pytest.raises(ValueError, match="equal"):
+        gap_fraction(p, f, o[:3])
+
+
+def test_score_episode_matches_step_and_scores_shared_moves_once(monitor_env):
+    moves = {"right-10cm": np.array([0.1, 0.0, 0.0]), "up-20cm": np.array([0.0, -0.2, 0.0])}
+    policies = {"same-as-right": FixedPolicy([0.1, 0.0, 0.0], 0.3), "random": RandomPolicy(3)}
+    calls = []
+    base = monitor_env.unwrapped
+    orig = base.try_displacements
+    base.try_displacements = lambda c: calls.append(len(c)) or orig(c)
+    try:
+        ep = score_episode(monitor_env, 123, moves, policies)
+    finally:
+        del base.try_displacements
+    assert calls == [3]  # the fixed policy's move is scored once with "right-10cm"
+    assert ep.moves["same-as-right"] == ep.moves["right-10cm"]
+    for name, action in (("up-20cm", [0.0, -2 / 3, 0.0]), ("right-10cm", [1 / 3, 0.0, 0.0])):
+        monitor_env.reset(seed=123)
+        _, reward, *_ = monitor_env.step(np.array(action, np.float32))
+        assert ep.moves[name]["reward"] == pytest.approx(reward)
+    with pytest.raises(ValueError, match="also fixed moves"):
+        score_episode(monitor_env, 1, moves, {"up-20cm": RandomPolicy()})
+
+
+def test_run_scoring_resumes_from_its_cache_and_refuses_other_settings(tmp_path):
+    kw = {"estimator": "analytic"}
+    moves = {"right-5cm": np.array([0.05, 0.0, 0.0])}
+    cache = tmp_path / "c.json"
+    first = run_scoring([5, 6], kw, moves, {"random": PolicySpec("random")}, cache=cache,
+                        progress=False, chunk=1)  # fmt: skip
+    data = json.loads(cache.read_text())
+    assert sorted(e["seed"] for e in data["episodes"]) == [5, 6]
+    again = run_scoring([6, 5], kw, moves, {"random": PolicySpec("random")}, cache=cache,
+                        progress=False)  # fmt: skip
+    assert [r.seed for r in again] == [6, 5] and again[1].moves == first[0].moves
+    with pytest.raises(ValueError, match="other settings"):
+        run_scoring([5], kw, {"left-5cm": np.array([-0.05, 0.0, 0.0])}, cache=cache,
+                    progress=False)  # fmt: skip
+    obs = run_scoring([7], kw, moves, cache=tmp_path / "o.json", keep_observation=True,
+                      progress=False)  # fmt: skip
+    assert obs[0].observation["ref"].shape == (64, 64, 3)
+    back = run_scoring([7], kw, moves, cache=tmp_path / "o.json", keep_observation=True,
+                       progress=False)  # fmt: skip
+    np.testing.assert_array_equal(back[0].observation["ref"], obs[0].observation["ref"])
+
+
+def test_load_env_kwargs_reads_yaml_and_overrides(tmp_path):
+    p = tmp_path / "e.yaml"
+    p.write_text("object: mug\ndistance: [0.3, 1.3]\nscene_config: {min_distractors: 4}\n")
+    kw = load_env_kwargs(p, estimator="analytic", object=None)
+    assert kw == {"object": "mug", "distance": [0.3, 1.3], "scene_config": {"min_distractors": 4},
+                  "estimator": "analytic"}  # fmt: skip
+    p.write_text("- 1\n")
+    with pytest.raises(ValueError, match="mapping"):
+        load_env_kwargs(p)
+
+
+def test_scorer_learns_a_rule_visible_in_the_image(tmp_path):
+    # reward: move 0 is best when the crop's left half is bright, move 1 otherwise
+    rng = np.random.default_rng(0)
+    E, S = 240, 16
+    bright = rng.random(E) < 0.5
+    ref = rng.integers(0, 60, (E, S, S, 3)).astype(np.uint8)
+    ref[bright, :, : S // 2] = 230
+    state = rng.normal(size=(E, 4)).astype(np.float32)
+    rewards = np.stack([np.where(bright, 1.0, 0.0), np.where(bright, 0.0, 1.0),
+                        np.full(E, 0.3)], 1)  # fmt: skip
+    fit = fit_scorer(ref, state, rewards, epochs=15, batch_size=32)
+    assert fit.held_out["scorer"] > 0.9 > fit.held_out["best_single_move"]
+    moves = np.array([[0.1, 0, 0], [-0.1, 0, 0], [0, -0.2, 0]])
+    path = save_scorer(tmp_path / "s.pt", fit.model, moves, ["r", "l", "u"], {"note": "test"})
+    policy = ScorerPolicy.load(path, max_baseline=0.3)
+    a, _ = policy.predict({"ref": ref[0], "state": state[0]})
+    np.testing.assert_allclose(a, moves[0 if bright[0] else 1] / 0.3, atol=1e-6)
+    batch, _ = policy.predict({"ref": ref[:5], "state": state[:5]})
+    assert batch.shape == (5, 3)
+    with pytest.raises(ValueError, match="ref"):
+        policy.predict({"ref": ref[0, :8], "state": state[0]})
+    with pytest.raises(ValueError, match="max_baseline"):
+        ScorerPolicy.load(path, max_baseline=0.05)
+    torch.save({"format": "other"}, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="not a candidate scorer"):
+        ScorerPolicy.load(tmp_path / "x.pt", 0.3)
+
+
+def test_fit_scorer_rejects_bad_input():
+    ref = np.zeros((10, 16, 16, 3), np.uint8)
+    with pytest.raises(ValueError, match="rewards"):
+        fit_scorer(ref, np.zeros((10, 2)), np.full((10, 3), np.nan))
+    with pytest.raises(ValueError, match="ref"):
+        fit_scorer(ref.astype(np.float32), np.zeros((10, 2)), np.zeros((10, 3)))
+    with pytest.raises(ValueError, match="obs_size"):
+        CandidateScorer(3, 2, obs_size=20)
