@@ -21,6 +21,7 @@ import dataclasses
 import os
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -31,6 +32,7 @@ import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import (
     DummyVecEnv,
     SubprocVecEnv,
@@ -39,7 +41,7 @@ from stable_baselines3.common.vec_env import (
     is_vecenv_wrapped,
 )
 
-from agents.make_env import EVAL_SEED_OFFSET, make_vec_env
+from agents.make_env import EVAL_SEED_OFFSET, load_env_kwargs, make_vec_env
 from estimator.io import atomic_write, atomic_write_text
 
 CHECKPOINT_PREFIX = "ppo"
@@ -58,6 +60,10 @@ class PPOConfig:
     """Registered env id (the YAML file's top-level key)."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of ``gym.make`` (object, estimator, max_baseline, move_cost...)."""
+    env_config: str | None = None
+    """A YAML file of env settings (``agents.make_env.load_env_kwargs``; e.g. the protocol's
+    ``configs/agent_occluded.yaml``, so training and evaluation share one definition of the
+    episodes); ``env_kwargs`` win over it."""
     n_envs: int = 2
     """Training envs (SubprocVecEnv workers)."""
     n_timesteps: int = 20_000
@@ -66,8 +72,9 @@ class PPOConfig:
     """Seed of PPO and of the training envs (env rank r: seed + r)."""
     policy: str = "MultiInputPolicy"
     """SB3 policy name (Dict observations need MultiInputPolicy)."""
-    learning_rate: float = 3e-4
-    """Adam learning rate (constant)."""
+    learning_rate: float | str = 3e-4
+    """Adam learning rate: a number (constant) or the RL Zoo's ``"lin_<value>"`` (decaying
+    linearly from ``value`` to 0 over the run)."""
     n_steps: int = 128
     """Steps per env per rollout (rollout size n_steps * n_envs)."""
     batch_size: int = 64
@@ -115,14 +122,17 @@ class PPOConfig:
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 raise ValueError(f"{name}: expected an int >= 0, got {value!r}")
-        if not (isinstance(self.learning_rate, float | int) and self.learning_rate > 0):
-            raise ValueError(f"learning_rate: expected > 0, got {self.learning_rate!r}")
+        learning_rate_value(self.learning_rate)  # a clear error for a bad value
         if not isinstance(self.env_kwargs, dict):
             raise ValueError(f"env_kwargs: expected a mapping, got {type(self.env_kwargs)}")
         if not isinstance(self.policy_kwargs, dict):
             raise ValueError(f"policy_kwargs: expected a mapping, got {type(self.policy_kwargs)}")
         if not (isinstance(self.torch_threads, int) and self.torch_threads >= 1):
             raise ValueError(f"torch_threads: expected an int >= 1, got {self.torch_threads!r}")
+
+    def env_settings(self) -> dict[str, Any]:
+        """The ``gym.make`` keyword arguments: ``env_config``'s, then ``env_kwargs``."""
+        return load_env_kwargs(self.env_config, **self.env_kwargs)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of ``stable_baselines3.PPO`` (besides env and logging)."""
@@ -142,7 +152,7 @@ class PPOConfig:
             "device",
         )
         kwargs = {name: getattr(self, name) for name in names}
-        kwargs["learning_rate"] = float(kwargs["learning_rate"])
+        kwargs["learning_rate"] = learning_rate_schedule(self.learning_rate)
         kwargs["policy_kwargs"] = dict(self.policy_kwargs)
         return kwargs
 
@@ -150,6 +160,32 @@ class PPOConfig:
         """The config in the rl-zoo layout that ``load_config`` reads back."""
         body = {k: v for k, v in dataclasses.asdict(self).items() if k != "env_id"}
         return yaml.safe_dump({self.env_id: body}, sort_keys=False)
+
+
+def learning_rate_value(learning_rate: float | str) -> float:
+    """The initial learning rate of ``learning_rate`` (a number or ``"lin_<value>"``)."""
+    value = learning_rate
+    if isinstance(learning_rate, str):
+        if not learning_rate.startswith("lin_"):
+            raise ValueError(f"learning_rate: expected a number or 'lin_<value>', got "
+                             f"{learning_rate!r}")  # fmt: skip
+        try:
+            value = float(learning_rate[4:])
+        except ValueError:
+            raise ValueError(
+                f"learning_rate: expected 'lin_<number>', got {learning_rate!r}"
+            ) from None
+    if isinstance(value, bool) or not isinstance(value, float | int) or not value > 0:
+        raise ValueError(f"learning_rate: expected > 0, got {learning_rate!r}")
+    return float(value)
+
+
+def learning_rate_schedule(learning_rate: float | str) -> float | Callable[[float], float]:
+    """SB3's ``learning_rate``: the number, or for ``"lin_<v>"`` ``progress_remaining * v``."""
+    value = learning_rate_value(learning_rate)
+    if isinstance(learning_rate, str):
+        return LinearSchedule(value, 0.0, 1.0)  # SB3's: value at the start, 0 at the end
+    return value
 
 
 _FIELDS = {f.name for f in dataclasses.fields(PPOConfig)} - {"env_id"}
@@ -333,6 +369,7 @@ def train(
     ckpt_dir = run_dir / "checkpoints"
     ckpt = last_checkpoint(ckpt_dir) if resume else None
 
+    env_kwargs = config.env_settings()
     threads_before = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
     model: PPO | None = None
@@ -347,7 +384,7 @@ def train(
         vec_cls=vec_cls,
         monitor_dir=run_dir / "monitor",
         monitor_append=ckpt is not None,
-        **config.env_kwargs,
+        **env_kwargs,
     )
     eval_env = make_vec_env(
         1,
@@ -356,7 +393,7 @@ def train(
         vec_cls=DummyVecEnv,
         monitor_dir=run_dir / "eval",
         monitor_append=ckpt is not None,
-        **config.env_kwargs,
+        **env_kwargs,
     )
     try:
         if model is None:

@@ -38,6 +38,26 @@ def test_unknown_keys_are_listed():
         config_from_dict({"A-v0": {"n_steps": 0}})
 
 
+def test_learning_rate_number_or_the_zoos_linear_schedule():
+    assert PPOConfig(learning_rate=1e-3).ppo_kwargs()["learning_rate"] == 1e-3
+    sched = PPOConfig(learning_rate="lin_3e-4").ppo_kwargs()["learning_rate"]
+    assert sched(1.0) == pytest.approx(3e-4) and sched(0.5) == pytest.approx(1.5e-4)
+    assert sched(0.0) == pytest.approx(0.0)
+    for bad in ("exp_1e-3", "lin_x", -1.0, 0, True):
+        with pytest.raises(ValueError, match="learning_rate"):
+            PPOConfig(learning_rate=bad)
+
+
+def test_env_config_is_shared_with_the_protocol_and_env_kwargs_win(tmp_path):
+    cfg = load_config("configs/ppo_occluded.yaml")
+    env = cfg.env_settings()
+    assert env["estimator"] == "checkpoints/estimator-mug.pt"
+    assert env["distance"] == [0.3, 1.3] and env["scene_config"]["min_distractors"] == 4
+    (tmp_path / "e.yaml").write_text("object: mug\nmove_cost: 0.2\n")
+    cfg = PPOConfig(env_config=str(tmp_path / "e.yaml"), env_kwargs={"move_cost": 0.3})
+    assert cfg.env_settings() == {"object": "mug", "move_cost": 0.3}
+
+
 def test_yaml_round_trip():
     cfg = PPOConfig(n_steps=32, env_kwargs={"estimator": "analytic"}, policy_kwargs={"a": [1]})
     assert config_from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
