@@ -23,7 +23,7 @@ import numpy as np
 
 from estimator.io import atomic_write, atomic_write_json
 
-POLICY_KINDS = ("ppo", "scorer", "random", "heuristic")
+POLICY_KINDS = ("ppo", "dqn", "scorer", "random", "heuristic")
 """What a ``PolicySpec`` can build."""
 
 
@@ -35,8 +35,8 @@ times ``max_baseline`` lands within ~1e-8 m of the fixed move it picks."""
 class PolicySpec(NamedTuple):
     """How a worker builds a policy.
 
-    ``kind`` is one of ``POLICY_KINDS``; ``path`` the model file of a ppo or scorer policy
-    (unused otherwise).
+    ``kind`` is one of ``POLICY_KINDS``; ``path`` the model file of a ppo, a dqn (trained on
+    ``TabletopDiscrete-v0``) or a scorer policy (unused otherwise).
     """
 
     kind: str
@@ -146,12 +146,16 @@ def build_policy(spec: PolicySpec, env: Any) -> Any:
     base = env.unwrapped
     if spec.kind not in POLICY_KINDS:
         raise ValueError(f"spec.kind: expected one of {POLICY_KINDS}, got {spec.kind!r}")
-    if spec.kind in ("ppo", "scorer") and not spec.path:
+    if spec.kind in ("ppo", "dqn", "scorer") and not spec.path:
         raise ValueError(f"spec.path: a {spec.kind} policy needs its model file")
     if spec.kind == "ppo":
         from stable_baselines3 import PPO
 
         return PPO.load(spec.path, device="cpu")
+    if spec.kind == "dqn":
+        from agents.policies import DiscreteMovePolicy
+
+        return DiscreteMovePolicy.load_dqn(spec.path, base.max_baseline)
     if spec.kind == "scorer":
         from agents.scorer import ScorerPolicy
 

@@ -440,3 +440,46 @@ class OraclePolicy:
     def close(self) -> None:
         """Close the private env copy."""
         self.env.close()
+
+
+class DiscreteMovePolicy:
+    """A policy trained on ``TabletopDiscrete-v0`` (e.g. SB3's DQN), acting in ``Tabletop-v0``.
+
+    Both envs share the observation; the discrete action ``i`` is turned into the continuous
+    action ``candidates_m[i] / max_baseline``, so the protocol scores it like any other policy.
+
+    Args:
+        model: has SB3's ``predict`` returning an integer action.
+        max_baseline: the env's ``max_baseline``, metres.
+        candidates_m: (K, 3) the discrete env's displacements; None: its defaults
+            (``envs.variants.discrete_displacements(max_baseline)``).
+    """
+
+    def __init__(self, model: Any, max_baseline: float, candidates_m: np.ndarray | None = None):
+        from envs.variants import discrete_displacements
+
+        if not (np.isfinite(max_baseline) and max_baseline > 0):
+            raise ValueError(f"max_baseline: expected > 0 metres, got {max_baseline!r}")
+        c = discrete_displacements(max_baseline) if candidates_m is None else candidates_m
+        self.candidates_m = np.asarray(c, np.float64)
+        if self.candidates_m.ndim != 2 or self.candidates_m.shape[1] != 3:
+            raise ValueError(f"candidates_m: expected shape (K, 3), got {self.candidates_m.shape}")
+        self.model, self.max_baseline, self.name = model, float(max_baseline), "discrete"
+
+    @classmethod
+    def load_dqn(cls, path: str, max_baseline: float) -> DiscreteMovePolicy:
+        """An SB3 DQN zip trained on ``TabletopDiscrete-v0``."""
+        from stable_baselines3 import DQN
+
+        return cls(DQN.load(path, device="cpu"), max_baseline)
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True
+    ) -> tuple[np.ndarray, None]:
+        """The chosen candidate's continuous action ((3,) or (B, 3))."""
+        a, _ = self.model.predict(observation, deterministic=deterministic)
+        idx = np.asarray(a, np.int64).reshape(-1)
+        if np.any((idx < 0) | (idx >= len(self.candidates_m))):
+            raise ValueError(f"model: action {a!r} outside [0, {len(self.candidates_m)})")
+        action = (self.candidates_m[idx] / self.max_baseline).astype(np.float32)
+        return (action if _batched(observation)[0] else action[0]), None

@@ -68,6 +68,28 @@ class TabletopSequentialEnv(TabletopEnv):
         return False, n_moves >= self.max_steps
 
 
+def discrete_displacements(
+    max_baseline: float,
+    magnitudes: tuple[float, ...] | np.ndarray = (1 / 6, 1 / 3, 2 / 3, 1.0),
+    num_directions: int = 8,
+) -> np.ndarray:
+    """``TabletopDiscreteEnv``'s candidates: (K, 3) displacements, metres, direction-major.
+
+    Args:
+        max_baseline: the env's ``max_baseline``, metres.
+        magnitudes: fractions of ``max_baseline``.
+        num_directions: directions in the reference image plane, from +x towards +y.
+
+    Returns:
+        (num_directions * len(magnitudes), 3): action ``i`` is direction
+        ``i // len(magnitudes)`` at magnitude ``i % len(magnitudes)``.
+    """
+    mags = np.asarray(magnitudes, np.float64)
+    angles = 2.0 * np.pi * np.arange(num_directions) / num_directions
+    dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)  # (D, 3)
+    return (dirs[:, None, :] * (mags * max_baseline)[None, :, None]).reshape(-1, 3)
+
+
 class TabletopDiscreteEnv(TabletopEnv):
     """``TabletopEnv`` with ``Discrete(K)`` actions over fixed candidate displacements.
 
@@ -98,11 +120,9 @@ class TabletopDiscreteEnv(TabletopEnv):
         self._magnitudes = mags
         self._num_directions = int(num_directions)
         super().__init__(**kwargs)
-        angles = 2.0 * np.pi * np.arange(self._num_directions) / self._num_directions
-        dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], 1)  # (D, 3)
-        self.candidate_displacements = (
-            dirs[:, None, :] * (mags * self.max_baseline)[None, :, None]
-        ).reshape(-1, 3)  # (K, 3) metres, reference camera frame
+        self.candidate_displacements = discrete_displacements(
+            self.max_baseline, mags, self._num_directions
+        )  # (K, 3) metres, reference camera frame
 
     def _make_action_space(self) -> spaces.Space:
         return spaces.Discrete(self._num_directions * len(self._magnitudes))

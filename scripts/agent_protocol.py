@@ -7,7 +7,7 @@
 
 1. Every fixed move (``agents.protocol.fixed_moves``: 10 directions x 4 lengths) on the
    validation episodes (seeds 20,000,000 + i): the best by mean reward is chosen there.
-2. The fixed moves and every policy (random, heuristic, and PPO / the candidate scorer when
+2. The fixed moves and every policy (random, heuristic, and PPO / DQN / the candidate scorer when
    given) on the disjoint test episodes (seeds 30,000,000 + i), one reset per episode.
 3. The table with 95 % bootstrap intervals over episodes, each policy paired against the
    validation-chosen fixed move, and the share of the fixed-to-oracle gap it closes.
@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", default=None, help="'analytic' or a checkpoint (wins)")
     p.add_argument("--object", default=None, help="object name (wins over the config)")
     p.add_argument("--ppo", default=None, help="a PPO zip for Tabletop-v0")
+    p.add_argument("--dqn", default=None, help="a DQN zip for TabletopDiscrete-v0")
     p.add_argument("--scorer", default=None, help="a candidate scorer (scripts/train_scorer.py)")
     p.add_argument("--val-episodes", type=int, default=200)
     p.add_argument("--test-episodes", type=int, default=300)
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
     probe.close()
     moves = fixed_moves(max_baseline)
     specs = {"random": PolicySpec("random"), "heuristic": PolicySpec("heuristic")}
-    for name, path in (("ppo", args.ppo), ("scorer", args.scorer)):
+    for name, path in (("ppo", args.ppo), ("dqn", args.dqn), ("scorer", args.scorer)):
         if path is not None:
             if not Path(path).exists():
                 p.error(f"--{name}: no file {path}")

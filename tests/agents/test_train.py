@@ -5,11 +5,13 @@ import dataclasses
 import numpy as np
 import pytest
 import yaml
-from stable_baselines3 import PPO
+from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from agents.evaluate import evaluate
+from agents.policies import DiscreteMovePolicy
 from agents.train import (
+    DQNConfig,
     PPOConfig,
     config_from_dict,
     last_checkpoint,
@@ -17,6 +19,7 @@ from agents.train import (
     save_model,
     train,
 )
+from envs.variants import discrete_displacements
 
 
 def test_shipped_config_loads():
@@ -119,3 +122,26 @@ def test_ppo_trains_saves_reloads_and_resumes(tmp_path, monitor_env):
     assert sorted(np.load(run / "eval" / "evaluations.npz")["timesteps"]) == [32, 64, 96]
     lines = (run / "monitor" / "0.monitor.csv").read_text().splitlines()
     assert len(lines) == 2 + 96  # header + column names + one row per one-step episode
+
+
+def test_dqn_config_trains_on_discrete_moves_and_acts_in_the_continuous_env(tmp_path, monitor_env):
+    doc = {"StereoPose/TabletopDiscrete-v0": {"algo": "DQN", "n_envs": 1, "n_timesteps": 48,
+           "learning_starts": 16, "buffer_size": 64, "batch_size": 8, "train_freq": 4,
+           "target_update_interval": 16, "eval_freq": 0, "checkpoint_freq": 24,
+           "env_kwargs": {"estimator": "analytic"},
+           "policy_kwargs": {"net_arch": [16]}}}  # fmt: skip
+    cfg = config_from_dict(doc)
+    assert isinstance(cfg, DQNConfig) and config_from_dict(yaml.safe_load(cfg.to_yaml())) == cfg
+    with pytest.raises(ValueError, match="n_steps"):  # a PPO key in a DQN config
+        config_from_dict({"A-v0": {"algo": "DQN", "n_steps": 4}})
+    with pytest.raises(ValueError, match="algo"):
+        config_from_dict({"A-v0": {"algo": "SAC"}})
+    run = tmp_path / "dqn"
+    result = train(cfg, run, vec_cls=DummyVecEnv, progress_bar=False)
+    assert result.num_timesteps == 48
+    assert last_checkpoint(run / "checkpoints", "dqn").name == "dqn_48_steps.zip"
+    policy = DiscreteMovePolicy.load_dqn(str(result.model_path), max_baseline=0.3)
+    obs, _ = monitor_env.reset(seed=4)
+    action, _ = policy.predict(obs)
+    i = int(DQN.load(result.model_path, device="cpu").predict(obs, deterministic=True)[0])
+    np.testing.assert_allclose(action * 0.3, discrete_displacements(0.3)[i], atol=1e-7)
