@@ -128,3 +128,22 @@ def test_paper_tables_script_writes_tables_and_figure(tmp_path):
     assert "Table I" in md and "Table II" in md and "Table III" in md
     assert "mean over 2 objects" in res.stdout
     assert (out / "fig4_accuracy_vs_occlusion.png").stat().st_size > 1000
+
+
+def test_reproduce_table1_plans_each_objects_commands_from_the_committed_configs(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproduce", "scripts/reproduce_table1.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for name, (_, suffix) in mod.OBJECTS.items():
+        for kind in ("estimator", "pvnet"):
+            cfg = Path(f"configs/{kind}_fast{suffix}.yaml")
+            assert cfg.exists(), cfg
+            model, cmd = mod._model(kind, name)
+            assert (cmd == []) == (model.parts[0] == "checkpoints")  # shipped files used as is
+            assert not cmd or cmd[2:4] == ["--config", str(cfg)]
+    mod.main(["--dry-run", "--objects", "ape", "--out", "/tmp/table1-plan"])
+    out = capsys.readouterr().out
+    assert "evaluate_estimator.py --checkpoint" in out and "--methods ours_coarse ours" in out
+    assert "paper_tables.py /tmp/table1-plan/ape/results.json" in out
