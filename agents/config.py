@@ -19,6 +19,10 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from agents.make_env import EVAL_SEED_OFFSET, load_env_kwargs
 
+TRAIN_SEED_LIMIT = 1_000_000
+"""Training env seeds stay below this; evaluation (10,000,000+) and the protocol's validation
+and test episodes (20,000,000+, 30,000,000+) are above it."""
+
 __all__ = [
     "DQNConfig",
     "PPOConfig",
@@ -104,8 +108,21 @@ class RunSettings:
     def __post_init__(self) -> None:
         for name in self._POSITIVE:
             value = getattr(self, name)
+            if isinstance(value, float) and value.is_integer():  # the zoo's !!float 1e6
+                object.__setattr__(self, name, value := int(value))
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"{name}: expected a positive int, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed: expected an int >= 0, got {self.seed!r}")
+        if self.seed + self.n_timesteps + self.n_envs > TRAIN_SEED_LIMIT:
+            raise ValueError(
+                f"seed: the training envs' seeds (seed + steps done + rank, up to "
+                f"{self.seed + self.n_timesteps + self.n_envs}) must stay below "
+                f"{TRAIN_SEED_LIMIT} (the evaluation and protocol seeds start there)"
+            )
+        for name in ("clip_range",):
+            if isinstance(getattr(self, name, None), str):
+                raise ValueError(f"{name}: expected a number (only learning_rate takes lin_)")
         for name in ("eval_freq", "checkpoint_freq", "n_eval_episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int) and value >= 0):
@@ -259,11 +276,11 @@ def config_from_dict(data: dict[str, Any], env_id: str | None = None) -> RunSett
         env_id = next(iter(data))
     if env_id not in data:
         raise ValueError(f"env_id: expected one of {sorted(data)}, got {env_id!r}")
-    body = dict(data[env_id] or {})
     if not isinstance(data[env_id] or {}, dict):
         raise ValueError(
             f"config[{env_id!r}]: expected a mapping, got {type(data[env_id]).__name__}"
         )
+    body = dict(data[env_id] or {})
     algo = body.pop("algo", "PPO")
     if algo not in _CONFIGS:
         raise ValueError(f"config[{env_id!r}].algo: expected one of {sorted(_CONFIGS)}, got "

@@ -139,6 +139,44 @@ def records_from_json(data: Sequence[Mapping[str, Any]]) -> list[EpisodeScores]:
     ]
 
 
+def check_training_env(spec: PolicySpec, env_kwargs: Mapping[str, Any]) -> None:
+    """Refuse a learned policy trained on other episodes than the ones it is scored on.
+
+    A PPO / DQN zip is compared with the ``config.yaml`` of its run (beside it, or one folder
+    up for ``checkpoints/``), a scorer with the env settings in its file; a policy without a
+    record of its env passes.
+
+    Raises:
+        ValueError: listing the settings that differ.
+    """
+    if spec.kind not in ("ppo", "dqn", "scorer") or not spec.path:
+        return
+    path = Path(spec.path)
+    if spec.kind == "scorer":
+        import torch
+
+        saved = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
+        trained = saved.get("env_kwargs")
+        now = {k: str(v) for k, v in env_kwargs.items()}
+    else:
+        run = next((d / "config.yaml" for d in (path.parent, path.parent.parent)
+                    if (d / "config.yaml").exists()), None)  # fmt: skip
+        if run is None:
+            return
+        from agents.config import load_config
+
+        trained, now = _jsonable(load_config(run).env_settings()), _jsonable(env_kwargs)
+    if trained is None:
+        return
+    diff = sorted(k for k in set(trained) | set(now) if trained.get(k) != now.get(k))
+    if diff:
+        raise ValueError(
+            f"{spec.kind}: {spec.path} was trained on other episodes than these; settings that "
+            + "differ: "
+            + "; ".join(f"{k}: trained {trained.get(k)!r} vs now {now.get(k)!r}" for k in diff)
+        )
+
+
 def build_policy(spec: PolicySpec, env: Any) -> Any:
     """The policy a spec names, for ``env`` (a built ``StereoPose/Tabletop-v0``)."""
     from agents.policies import HeuristicPolicy, RandomPolicy
@@ -169,25 +207,57 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(env_kwargs: dict, specs: dict, moves: dict, keep_observation: bool) -> None:
-    import torch
+    """Build this process's env and policies.
 
-    torch.set_num_threads(1)
-    import gymnasium as gym
+    An error is kept and raised by each task: a Pool restarts a worker whose initializer
+    fails, forever.
+    """
+    _WORKER.clear()
+    try:
+        import torch
 
-    import envs  # noqa: F401  (registers the ids)
+        torch.set_num_threads(1)
+        import gymnasium as gym
 
-    env = gym.make("StereoPose/Tabletop-v0", **env_kwargs)
-    _WORKER.update(
-        env=env,
-        policies={n: build_policy(PolicySpec(*s), env) for n, s in specs.items()},
-        moves={n: np.asarray(d, np.float64) for n, d in moves.items()},
-        keep=keep_observation,
-    )
+        import envs  # noqa: F401  (registers the ids)
+
+        env = gym.make("StereoPose/Tabletop-v0", **env_kwargs)
+        _WORKER["env"] = env
+        _WORKER.update(
+            policies={n: build_policy(PolicySpec(*s), env) for n, s in specs.items()},
+            moves={n: np.asarray(d, np.float64) for n, d in moves.items()},
+            keep=keep_observation,
+        )
+    except Exception as err:  # noqa: BLE001 (re-raised by every task of this worker)
+        _WORKER["error"] = err
 
 
 def _score_chunk(seeds: list[int]) -> list[EpisodeScores]:
     w = _WORKER
+    if "error" in w:
+        raise RuntimeError(f"building the env or a policy failed: {w['error']!r}") from w["error"]
     return [score_episode(w["env"], s, w["moves"], w["policies"], w["keep"]) for s in seeds]
+
+
+def _close_worker() -> None:
+    env = _WORKER.pop("env", None)
+    if env is not None:
+        env.close()
+    _WORKER.clear()
+
+
+def _file_ids(env_kwargs: Mapping[str, Any], specs: Mapping[str, tuple]) -> dict[str, str]:
+    """SHA-256 of every model file the scores depend on (the estimator, the policies).
+
+    In the cache's key, so a model retrained at the same path does not reuse the old scores.
+    """
+    from estimator.io import sha256_file
+
+    paths = [str(s[1]) for s in specs.values() if s[1]]
+    est = env_kwargs.get("estimator")
+    if isinstance(est, (str, os.PathLike)) and Path(est).is_file():
+        paths.append(str(est))
+    return {p: sha256_file(p) for p in sorted(set(paths)) if Path(p).is_file()}
 
 
 def run_scoring(
@@ -224,16 +294,19 @@ def run_scoring(
     if chunk < 1:
         raise ValueError(f"chunk: expected >= 1, got {chunk!r}")
     specs = {n: tuple(PolicySpec(*s)) for n, s in (specs or {}).items()}
+    for s in specs.values():
+        check_training_env(PolicySpec(*s), env_kwargs)
     moves_l = {n: [float(x) for x in np.asarray(d).reshape(3)] for n, d in moves.items()}
     meta = {"env_kwargs": _jsonable(env_kwargs), "moves": moves_l,
-            "policies": {n: list(s) for n, s in specs.items()}}  # fmt: skip
+            "policies": {n: list(s) for n, s in specs.items()},
+            "files": _file_ids(env_kwargs, specs)}  # fmt: skip
     done: dict[int, EpisodeScores] = {}
     if cache is not None and Path(cache).exists():
         data = _read_json(cache)
         if data.get("meta") != meta:
             raise ValueError(
-                f"cache: {cache} was written with other settings (env, moves or policies); "
-                "remove it or give another path"
+                f"cache: {cache} was written with other settings (env, moves, policies or "
+                "the model files' contents); remove it or give another path"
             )
         done = {r.seed: r for r in records_from_json(data["episodes"])}
         if keep_observation:  # written before the JSON: every seed of the JSON is in it
@@ -259,14 +332,19 @@ def run_scoring(
 
     args = (dict(env_kwargs), specs, moves_l, keep_observation)
     try:
-        if workers == 1 or len(chunks) <= 1:
+        if not chunks:
+            pass  # everything was cached
+        elif workers == 1 or len(chunks) == 1:
+            import torch
+
+            threads = torch.get_num_threads()
             _init_worker(*args)
             try:
                 for c in chunks:
                     keep(_score_chunk(c))
             finally:
-                _WORKER.pop("env").close()
-                _WORKER.clear()
+                _close_worker()
+                torch.set_num_threads(threads)
         else:  # forkserver: a forked child would inherit the parent's EGL context
             ctx = multiprocessing.get_context("forkserver")
             with ctx.Pool(workers, initializer=_init_worker, initargs=args) as pool:

@@ -468,10 +468,18 @@ class DiscreteMovePolicy:
 
     @classmethod
     def load_dqn(cls, path: str, max_baseline: float) -> DiscreteMovePolicy:
-        """An SB3 DQN zip trained on ``TabletopDiscrete-v0``."""
+        """An SB3 DQN zip trained on ``TabletopDiscrete-v0`` with its default candidates."""
         from stable_baselines3 import DQN
 
-        return cls(DQN.load(path, device="cpu"), max_baseline)
+        model = DQN.load(path, device="cpu")
+        policy = cls(model, max_baseline)
+        n = getattr(model.action_space, "n", None)
+        if n != len(policy.candidates_m):
+            raise ValueError(
+                f"path: {path} has {n} actions, TabletopDiscrete-v0's default candidates are "
+                f"{len(policy.candidates_m)}; give DiscreteMovePolicy its candidates_m"
+            )
+        return policy
 
     def predict(
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True

@@ -99,7 +99,13 @@ def fixed_moves(
         u = np.asarray(u, np.float64)
         u = u / np.linalg.norm(u)
         for m in f * max_baseline:
-            out[f"{name}-{round(100 * m):d}cm"] = u * m
+            key = f"{name}-{round(100 * m):d}cm"
+            if key in out:
+                raise ValueError(
+                    f"fractions: two moves round to {key!r} at max_baseline={max_baseline}; "
+                    "give fractions at least 1 cm apart"
+                )
+            out[key] = u * m
     return out
 
 
@@ -143,12 +149,17 @@ class Comparison(NamedTuple):
         success: success-rate difference (fractions).
         gap_fraction: (policy - best fixed) / (oracle - best fixed) in mean reward, with a
             paired bootstrap interval; NaN where the oracle is no better than the fixed move.
+            The oracle picks among the fixed moves only, so a continuous policy may exceed
+            it (a share above 1).
+        reward_vs_test_best: mean reward difference to the fixed move that is best on the
+            test episodes themselves (a conservative check: that choice saw the test scores).
     """
 
     name: str
     reward: Interval
     success: Interval
     gap_fraction: Interval
+    reward_vs_test_best: Interval
 
 
 def gap_fraction(
@@ -188,11 +199,22 @@ def gap_fraction(
 
 
 class ProtocolResult(NamedTuple):
-    """What ``summarise`` returns: the choice on validation and the test table."""
+    """What ``summarise`` returns.
+
+    Attributes:
+        best_fixed: the fixed move chosen on validation.
+        rows: the test table.
+        comparisons: each policy paired against ``best_fixed`` on the test episodes.
+        val_rows: the policies and ``best_fixed`` on the validation episodes (where a
+            policy's checkpoint or setting is to be chosen, never on test).
+        n_val: validation episodes.
+        n_test: test episodes.
+    """
 
     best_fixed: str
     rows: list[PolicyRow]
     comparisons: list[Comparison]
+    val_rows: list[PolicyRow]
     n_val: int
     n_test: int
 
@@ -218,20 +240,26 @@ def summarise(
     chosen = best_fixed(val, move_names)
     seeds = [r.seed for r in test]
     oracle = oracle_choice(test, move_names)  # (E,)
-    cols = {key: table(test, key, move_names) for key in ("reward", "add", "success", "travel_m")}
+    keys = ("reward", "add", "success", "travel_m")
+    cols = {key: table(test, key, move_names) for key in keys}
     e = np.arange(len(test))
 
-    def row(name: str, values: Mapping[str, np.ndarray]) -> PolicyRow:
+    def row(name: str, values: Mapping[str, np.ndarray], on=None) -> PolicyRow:
+        groups = seeds if on is None else [r.seed for r in on]
         return PolicyRow(
             name,
-            bootstrap_mean(values["reward"], seeds, n_boot),
-            bootstrap_mean(values["success"], seeds, n_boot),
+            bootstrap_mean(values["reward"], groups, n_boot),
+            bootstrap_mean(values["success"], groups, n_boot),
             float(np.mean(values["add"])),
             float(np.mean(values["travel_m"])),
         )
 
-    def of(name: str) -> dict[str, np.ndarray]:
-        return {k: table(test, k, [name])[:, 0] for k in cols}
+    def of(name: str, records=test) -> dict[str, np.ndarray]:
+        return {k: table(records, k, [name])[:, 0] for k in keys}
+
+    scored_on_val = [n for n in policy_names if all(n in r.moves for r in val)]
+    val_rows = [row(n, of(n, val), val) for n in scored_on_val]
+    val_rows.append(row(f"{chosen} (best fixed)", of(chosen, val), val))
 
     on_test = best_fixed(test, move_names)
     rows = [row(n, of(n)) for n in policy_names]
@@ -242,6 +270,7 @@ def summarise(
                     {k: v[e, oracle] for k, v in cols.items()}))  # fmt: skip
     fixed_r, fixed_s = of(chosen)["reward"], of(chosen)["success"]
     oracle_r = cols["reward"][e, oracle]
+    test_best_r = of(on_test)["reward"]
     comparisons = []
     for n in policy_names:
         r, s = of(n)["reward"], of(n)["success"]
@@ -251,9 +280,10 @@ def summarise(
                 paired_difference(r, fixed_r, seeds, n_boot),
                 paired_difference(s, fixed_s, seeds, n_boot),
                 gap_fraction(r, fixed_r, oracle_r, n_boot),
+                paired_difference(r, test_best_r, seeds, n_boot),
             )
         )
-    return ProtocolResult(chosen, rows, comparisons, len(val), len(test))
+    return ProtocolResult(chosen, rows, comparisons, val_rows, len(val), len(test))
 
 
 def format_markdown(result: ProtocolResult) -> str:
@@ -271,11 +301,21 @@ def format_markdown(result: ProtocolResult) -> str:
             f"{100 * r.mean_add_m:.2f} cm | {r.mean_travel_m:.3f} m |"
         )
     lines += ["", f"| policy - {result.best_fixed} | reward | success (points) | "
-              "share of the fixed-to-oracle gap |", "|---|---|---|---|"]  # fmt: skip
+              "share of the fixed-to-oracle gap | reward - best fixed on test |",
+              "|---|---|---|---|---|"]  # fmt: skip
     for c in result.comparisons:
         g = c.gap_fraction
         gap = "n/a (no gap)" if np.isnan(g.value) else g.format(100.0, 0) + " %"
-        lines.append(f"| {c.name} | {c.reward.format(1.0, 3)} | {c.success.format()} | {gap} |")
+        lines.append(f"| {c.name} | {c.reward.format(1.0, 3)} | {c.success.format()} | {gap} | "
+                     f"{c.reward_vs_test_best.format(1.0, 3)} |")  # fmt: skip
+    lines += ["", f"| on the {result.n_val} validation episodes | mean reward | success (%) |",
+              "|---|---|---|"]  # fmt: skip
+    for r in result.val_rows:
+        lines.append(f"| {r.name} | {r.reward.format(1.0, 3)} | {r.success.format()} |")
     lines.append("")
-    lines.append("95 % bootstrap intervals over episodes; paired over the same test episodes.")
+    lines.append(
+        "95 % bootstrap intervals over episodes; paired over the same test episodes. The oracle "
+        "picks among the fixed moves only: a continuous policy can exceed it (a share above "
+        "100 %). Choose checkpoints and settings on the validation rows, never on test."
+    )
     return "\n".join(lines)

@@ -232,6 +232,9 @@ def train(
         else:
             model.set_env(env)
             model.tensorboard_log = str(run_dir / "tb")
+            if hasattr(model, "replay_buffer"):  # off-policy: the buffer is not checkpointed,
+                # so refill it before the updates resume (as a fresh run does)
+                model.learning_starts = model.num_timesteps + int(config.learning_starts)
         if is_vecenv_wrapped(model.get_env(), VecTransposeImage):
             # SB3 transposed the training images to channel-first; evaluate on the same stack.
             eval_env = VecTransposeImage(eval_env)

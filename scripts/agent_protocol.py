@@ -5,15 +5,16 @@
         --scorer checkpoints/scorer-mug.pt --val-episodes 200 --test-episodes 300 \
         --workers 2 --out results/agent-protocol
 
-1. Every fixed move (``agents.protocol.fixed_moves``: 10 directions x 4 lengths) on the
-   validation episodes (seeds 20,000,000 + i): the best by mean reward is chosen there.
+1. Every fixed move (``agents.protocol.fixed_moves``: 10 directions x 4 lengths) and every
+   policy on the validation episodes (seeds 20,000,000 + i): the best fixed move by mean
+   reward is chosen there (and a policy's checkpoint or settings are to be chosen there).
 2. The fixed moves and every policy (random, heuristic, and PPO / DQN / the candidate scorer when
    given) on the disjoint test episodes (seeds 30,000,000 + i), one reset per episode.
 3. The table with 95 % bootstrap intervals over episodes, each policy paired against the
    validation-chosen fixed move, and the share of the fixed-to-oracle gap it closes.
 
-Each group of episodes is cached in ``--out`` (``val-moves.json``, ``test-moves.json``,
-``test-<policy>.json``, rewritten atomically every few episodes): a killed run resumes, and a
+Each group of episodes is cached in ``--out`` (``{val,test}-moves.json``,
+``{val,test}-<policy>.json``, rewritten atomically every few episodes): a killed run resumes, and a
 policy added later costs only its own episodes. Writes ``protocol.json`` and ``protocol.md``.
 """
 
@@ -77,17 +78,15 @@ def main(argv: list[str] | None = None) -> None:
     val_seeds = split_seeds("val", args.val_episodes)
     test_seeds = split_seeds("test", args.test_episodes)
     common = {"env_kwargs": env_kwargs, "workers": args.workers}
-    print(f"validation: {len(moves)} fixed moves x {len(val_seeds)} episodes")
-    val = run_scoring(val_seeds, moves=moves, cache=out / "val-moves.json", **common)
-    print(f"test: {len(moves)} fixed moves and {list(specs)} x {len(test_seeds)} episodes")
-    groups = [run_scoring(test_seeds, moves=moves, cache=out / "test-moves.json", **common)]
-    for name, spec in specs.items():
-        groups.append(
-            run_scoring(
-                test_seeds, moves={}, specs={name: spec}, cache=out / f"test-{name}.json", **common
-            )  # fmt: skip
-        )
-    test = _merge(groups)
+    scored = {}
+    for split, seeds in (("val", val_seeds), ("test", test_seeds)):
+        print(f"{split}: {len(moves)} fixed moves and {list(specs)} x {len(seeds)} episodes")
+        groups = [run_scoring(seeds, moves=moves, cache=out / f"{split}-moves.json", **common)]
+        for name, spec in specs.items():
+            cache = out / f"{split}-{name}.json"
+            groups.append(run_scoring(seeds, moves={}, specs={name: spec}, cache=cache, **common))
+        scored[split] = _merge(groups)
+    val, test = scored["val"], scored["test"]
     result = summarise(val, test, list(moves), list(specs), n_boot=args.n_boot)
     text = format_markdown(result)
     elapsed = time.perf_counter() - start

@@ -22,6 +22,7 @@ stopped when started again):
 from __future__ import annotations
 
 import argparse
+import signal
 import subprocess
 import sys
 import time
@@ -66,22 +67,27 @@ def _run_all(commands: list[list[str]], jobs: int, dry: bool, logs: Path) -> Non
         return
     logs.mkdir(parents=True, exist_ok=True)
     pending, running = list(enumerate(commands)), []
-    while pending or running:
-        while pending and len(running) < jobs:
-            i, c = pending.pop(0)
-            log = open(logs / f"job{i}.log", "w")  # noqa: SIM115 (closed when it ends)
-            running.append((subprocess.Popen(c, stdout=log, stderr=subprocess.STDOUT), log, c))
-        time.sleep(5)
-        for item in list(running):
-            proc, log, c = item
-            if proc.poll() is not None:
-                log.close()
-                running.remove(item)
-                if proc.returncode != 0:
-                    for other, olog, _ in running:
-                        other.terminate()
-                        olog.close()
-                    raise SystemExit(f"failed ({proc.returncode}): {' '.join(c)}; see {log.name}")
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                i, c = pending.pop(0)
+                log = open(logs / f"job{i}.log", "w")  # noqa: SIM115 (closed when it ends)
+                running.append((subprocess.Popen(c, stdout=log, stderr=subprocess.STDOUT), log, c))
+            time.sleep(5)
+            for item in list(running):
+                proc, log, c = item
+                if proc.poll() is not None:
+                    log.close()
+                    running.remove(item)
+                    if proc.returncode != 0:
+                        raise SystemExit(
+                            f"failed ({proc.returncode}): {' '.join(c)}; see {log.name}"
+                        )
+    finally:  # a failure or a kill of this driver stops its children (no orphan trainers)
+        for proc, log, _ in running:
+            proc.terminate()
+            proc.wait()
+            log.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="results/table1")
     p.add_argument("--dry-run", action="store_true")
     a = p.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the children's cleanup
     if a.jobs < 1:
         p.error(f"--jobs: expected >= 1, got {a.jobs}")
     out = Path(a.out)

@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> None:
     fit = fit_scorer(ref, state, rewards, epochs=args.epochs, lr=args.lr, seed=args.seed)
     h = fit.held_out
     print(
-        f"held-out training episodes ({h['episodes']}): mean reward of the scorer's choices "
+        f"held-out training episodes ({h['episodes']}, which also chose the epoch, so "
+        f"optimistic): mean reward of the scorer's choices "
         f"{h['scorer']:.3f}, best single move {h['best_single_move']:.3f}, oracle "
         f"{h['oracle']:.3f} (epoch {fit.best_epoch + 1} of {args.epochs})"
     )

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from agents.episode_scoring import EpisodeScores, PolicySpec, run_scoring, score_episode
+from agents.config import PPOConfig
+from agents.episode_scoring import (
+    EpisodeScores,
+    PolicySpec,
+    check_training_env,
+    run_scoring,
+    score_episode,
+)
 from agents.make_env import load_env_kwargs
 from agents.policies import FixedPolicy, RandomPolicy, discrete_candidates
 from agents.protocol import (
@@ -62,6 +69,8 @@ def test_fixed_moves_lengths_names_and_the_discrete_envs_candidates():
         fixed_moves(0.3, fractions=(0.5, 1.5))
     with pytest.raises(ValueError, match="max_baseline"):
         fixed_moves(0.0)
+    with pytest.raises(ValueError, match="round to"):
+        fixed_moves(0.02, fractions=(1 / 3, 2 / 3))  # both 1 cm
 
 
 def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
@@ -78,6 +87,8 @@ def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
     assert cmp.reward.value == pytest.approx(0.2)
     # oracle = b every episode (0.6): p closes (0.4 - 0.2) / (0.6 - 0.2) = half the gap
     assert cmp.gap_fraction.value == pytest.approx(0.5)
+    assert cmp.reward_vs_test_best.value == pytest.approx(-0.2)  # against b, best on test
+    assert [r.name for r in res.val_rows] == ["a (best fixed)"]  # p was not scored on val
     text = format_markdown(res)
     assert "chosen on 4 validation episodes: a" in text and "| p |" in text
     with pytest.raises(ValueError, match="disjoint"):
@@ -99,7 +110,11 @@ def test_gap_fraction_interval_covers_and_reports_no_gap():
 
 def test_score_episode_matches_step_and_scores_shared_moves_once(monitor_env):
     moves = {"right-10cm": np.array([0.1, 0.0, 0.0]), "up-20cm": np.array([0.0, -0.2, 0.0])}
-    policies = {"same-as-right": FixedPolicy([0.1, 0.0, 0.0], 0.3), "random": RandomPolicy(3)}
+    clipped = FixedPolicy([0.3, 0.0, 0.0], 0.3)
+    clipped.action = np.array([5.0, -3.0, 0.2], np.float32)  # out of range: clipped as step does
+    low = FixedPolicy([0.0, 0.3, 0.0], 0.3)  # down 30 cm: pushed up to min_camera_height
+    policies = {"same-as-right": FixedPolicy([0.1, 0.0, 0.0], 0.3), "random": RandomPolicy(3),
+                "clipped": clipped, "low": low}  # fmt: skip
     calls = []
     base = monitor_env.unwrapped
     orig = base.try_displacements
@@ -108,12 +123,20 @@ def test_score_episode_matches_step_and_scores_shared_moves_once(monitor_env):
         ep = score_episode(monitor_env, 123, moves, policies)
     finally:
         del base.try_displacements
-    assert calls == [3]  # the fixed policy's move is scored once with "right-10cm"
+    assert calls == [5]  # the fixed policy's move is scored once with "right-10cm"
     assert ep.moves["same-as-right"] == ep.moves["right-10cm"]
-    for name, action in (("up-20cm", [0.0, -2 / 3, 0.0]), ("right-10cm", [1 / 3, 0.0, 0.0])):
+    actions = {"up-20cm": [0.0, -2 / 3, 0.0], "right-10cm": [1 / 3, 0.0, 0.0],
+               "clipped": clipped.action, "low": low.action}  # fmt: skip
+    for name, action in actions.items():
         monitor_env.reset(seed=123)
-        _, reward, *_ = monitor_env.step(np.array(action, np.float32))
-        assert ep.moves[name]["reward"] == pytest.approx(reward)
+        _, reward, _, _, info = monitor_env.step(np.array(action, np.float32))
+        got = ep.moves[name]
+        assert got["reward"] == pytest.approx(reward)
+        assert got["add"] == pytest.approx(info["add_or_add_s"])
+        assert got["success"] == info["is_success"]
+        assert got["travel_m"] == pytest.approx(info["travel_m"])
+        np.testing.assert_allclose(got["displacement_ref"], info["displacement_ref"], atol=1e-9)
+    assert ep.moves["clipped"]["displacement_ref"][0] == pytest.approx(0.3)
     with pytest.raises(ValueError, match="also fixed moves"):
         score_episode(monitor_env, 1, moves, {"up-20cm": RandomPolicy()})
 
@@ -122,13 +145,17 @@ def test_run_scoring_resumes_from_its_cache_and_refuses_other_settings(tmp_path)
     kw = {"estimator": "analytic"}
     moves = {"right-5cm": np.array([0.05, 0.0, 0.0])}
     cache = tmp_path / "c.json"
-    first = run_scoring([5, 6], kw, moves, {"random": PolicySpec("random")}, cache=cache,
+    first = run_scoring([5], kw, moves, {"random": PolicySpec("random")}, cache=cache,
                         progress=False, chunk=1)  # fmt: skip
     data = json.loads(cache.read_text())
-    assert sorted(e["seed"] for e in data["episodes"]) == [5, 6]
-    again = run_scoring([6, 5], kw, moves, {"random": PolicySpec("random")}, cache=cache,
-                        progress=False)  # fmt: skip
-    assert [r.seed for r in again] == [6, 5] and again[1].moves == first[0].moves
+    data["episodes"][0]["moves"]["right-5cm"]["reward"] = 123.0  # marks the cached episode
+    cache.write_text(json.dumps(data))
+    both = run_scoring([6, 5], kw, moves, {"random": PolicySpec("random")}, cache=cache,
+                       progress=False)  # fmt: skip
+    assert [r.seed for r in both] == [6, 5]
+    assert both[1].moves["right-5cm"]["reward"] == 123.0  # read back, not recomputed
+    assert both[1].moves["random"] == first[0].moves["random"]
+    assert sorted(e["seed"] for e in json.loads(cache.read_text())["episodes"]) == [5, 6]
     with pytest.raises(ValueError, match="other settings"):
         run_scoring([5], kw, {"left-5cm": np.array([-0.05, 0.0, 0.0])}, cache=cache,
                     progress=False)  # fmt: skip
@@ -138,6 +165,32 @@ def test_run_scoring_resumes_from_its_cache_and_refuses_other_settings(tmp_path)
     back = run_scoring([7], kw, moves, cache=tmp_path / "o.json", keep_observation=True,
                        progress=False)  # fmt: skip
     np.testing.assert_array_equal(back[0].observation["ref"], obs[0].observation["ref"])
+
+
+def test_run_scoring_in_two_workers_matches_one_and_reports_a_broken_policy(tmp_path):
+    kw = {"estimator": "analytic"}
+    moves = {"up-10cm": np.array([0.0, -0.1, 0.0])}
+    specs = {"random": PolicySpec("random")}
+    one = run_scoring([1, 2, 3], kw, moves, specs, progress=False, chunk=1)
+    two = run_scoring([1, 2, 3], kw, moves, specs, workers=2, progress=False, chunk=1)
+    assert [r.moves for r in one] == [r.moves for r in two]
+    bad = tmp_path / "not_a_model.zip"
+    bad.write_bytes(b"junk")
+    with pytest.raises(RuntimeError, match="building the env or a policy failed"):
+        run_scoring([1, 2], kw, moves, {"ppo": PolicySpec("ppo", str(bad))}, workers=2,
+                    progress=False, chunk=1)  # fmt: skip
+
+
+def test_a_policy_trained_on_other_episodes_is_refused(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(PPOConfig(env_kwargs={"estimator": "analytic",
+                                               "move_cost": 0.3}).to_yaml())  # fmt: skip
+    (run / "final_model.zip").write_bytes(b"")
+    spec = PolicySpec("ppo", str(run / "final_model.zip"))
+    with pytest.raises(ValueError, match="move_cost: trained 0.3 vs now None"):
+        check_training_env(spec, {"estimator": "analytic"})
+    check_training_env(spec, {"estimator": "analytic", "move_cost": 0.3})  # the same: passes
 
 
 def test_load_env_kwargs_reads_yaml_and_overrides(tmp_path):

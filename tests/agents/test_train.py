@@ -52,6 +52,9 @@ def test_learning_rate_number_or_the_zoos_linear_schedule():
 
 
 def test_env_config_is_shared_with_the_protocol_and_env_kwargs_win(tmp_path):
+    dqn = load_config("configs/dqn_occluded.yaml")
+    assert isinstance(dqn, DQNConfig) and dqn.env_id == "StereoPose/TabletopDiscrete-v0"
+    assert dqn.env_settings() == load_config("configs/ppo_occluded.yaml").env_settings()
     cfg = load_config("configs/ppo_occluded.yaml")
     env = cfg.env_settings()
     assert env["estimator"] == "checkpoints/estimator-mug.pt"
@@ -145,3 +148,37 @@ def test_dqn_config_trains_on_discrete_moves_and_acts_in_the_continuous_env(tmp_
     action, _ = policy.predict(obs)
     i = int(DQN.load(result.model_path, device="cpu").predict(obs, deterministic=True)[0])
     np.testing.assert_allclose(action * 0.3, discrete_displacements(0.3)[i], atol=1e-7)
+
+
+def test_config_takes_the_zoos_float_budgets_and_keeps_training_seeds_low():
+    assert PPOConfig(n_timesteps=2e4).n_timesteps == 20000  # YAML's !!float 2e4
+    with pytest.raises(ValueError, match="n_timesteps"):
+        PPOConfig(n_timesteps=1.5)
+    with pytest.raises(ValueError, match="seed: the training envs' seeds"):
+        PPOConfig(seed=999_990, n_timesteps=100)
+    with pytest.raises(ValueError, match="seed"):
+        PPOConfig(seed=-1)
+    with pytest.raises(ValueError, match="clip_range"):
+        PPOConfig(clip_range="lin_0.2")
+    with pytest.raises(ValueError, match=r"config\['A-v0'\]: expected a mapping"):
+        config_from_dict({"A-v0": [1, 2]})
+
+
+def test_discrete_move_policy_batches_and_refuses_a_model_with_other_actions(monkeypatch):
+    class Model:
+        def predict(self, obs, deterministic=True):
+            n = np.asarray(obs["state"]).reshape(-1, 17).shape[0]
+            return (np.arange(n) if np.ndim(obs["state"]) == 2 else np.int64(3)), None
+
+    policy = DiscreteMovePolicy(Model(), max_baseline=0.3)
+    batch, _ = policy.predict({"state": np.zeros((4, 17), np.float32)})
+    np.testing.assert_allclose(batch * 0.3, discrete_displacements(0.3)[:4], atol=1e-7)
+    one, _ = policy.predict({"state": np.zeros(17, np.float32)})
+    np.testing.assert_allclose(one * 0.3, discrete_displacements(0.3)[3], atol=1e-7)
+
+    class Other:
+        action_space = type("S", (), {"n": 7})()
+
+    monkeypatch.setattr("stable_baselines3.DQN.load", lambda *a, **k: Other())
+    with pytest.raises(ValueError, match="has 7 actions"):
+        DiscreteMovePolicy.load_dqn("x.zip", 0.3)
