@@ -84,7 +84,7 @@ def _strata(records: Sequence[Record]) -> list[tuple[str, str, list[Record], boo
     """Row blocks ``(split label, object label, records, by_object)``.
 
     One per split and object, then a "mean over N objects" block per split name when there
-    are several objects.
+    are several objects (a method's cells there only where it was scored on all N).
     """
     seen = set()
     for r in records:
@@ -113,6 +113,15 @@ def _signed(iv: Interval, scale: float = 100.0) -> str:
     return f"{scale * iv.value:+.1f} [{scale * iv.low:+.1f}, {scale * iv.high:+.1f}]"
 
 
+def _covers(subset: Sequence[Record], block: Sequence[Record]) -> bool:
+    """Whether ``subset`` has every object of ``block``.
+
+    A mean over objects is shown only for a method scored on all of them; the per-object rows
+    show what exists.
+    """
+    return {r["obj_name"] for r in subset} == {r["obj_name"] for r in block}
+
+
 def _diff_cell(
     sel: Sequence[Record],
     a: str,
@@ -123,7 +132,7 @@ def _diff_cell(
     scale: float = 100.0,
 ) -> str:
     pairs = _paired(sel, a, b, ok)
-    if not pairs:
+    if not pairs or (by_object and not _covers([ra for ra, _ in pairs], sel)):
         return "-"
     d = [value(ra) - value(rb) for ra, rb in pairs]
     return _signed(_interval(d, [ra for ra, _ in pairs], by_object), scale)
@@ -158,7 +167,10 @@ def accuracy_table(
         cells = []
         for m in present:
             ms = [r for r in sel if r["method"] == m]
-            cells.append(_interval([_success(r) for r in ms], ms, by_obj).format() if ms else "-")
+            shown = ms and (not by_obj or _covers(ms, sel))
+            cells.append(
+                _interval([_success(r) for r in ms], ms, by_obj).format() if shown else "-"
+            )
         n = sum(1 for r in sel if r["method"] == present[0])
         row += [n, *cells]
         if diff:
@@ -186,8 +198,8 @@ def keypoint_table(records: Sequence[Record], title: str = "Table II") -> Table:
     rows = []
     for split, name, sel, by_obj in _strata(records):
         pairs = _paired(sel, "ours", lf, found)
-        if not pairs:
-            rows.append([split, name, 0, "-", "-", "-"])
+        if not pairs or (by_obj and not _covers([ra for ra, _ in pairs], sel)):
+            rows.append([split, name, len(pairs), "-", "-", "-"])
             continue
         ours = [ra for ra, _ in pairs]
         cells = [
@@ -244,7 +256,8 @@ def occlusion_curves(
 
     Args:
         records: per-pair records (several objects: each bin is the mean over the objects
-            with pairs in it, scenes resampled within each object).
+            with pairs in it, scenes resampled within each object; a method not scored on
+            every object is left out).
         edges: (B + 1,) bin edges, percent; the last bin includes its upper edge.
         methods: the methods to draw (default: all present).
         min_pairs: bins with fewer pairs of a method are None (no point drawn).
@@ -258,6 +271,8 @@ def occlusion_curves(
     out: dict[str, list[Interval | None]] = {}
     for m in methods:
         ms = [r for r in records if r["method"] == m and math.isfinite(number(r["visib_fract"]))]
+        if by_obj and not _covers(ms, records):
+            continue  # a mean over the objects needs the method on every one of them
         inv = np.array([100.0 * (1.0 - number(r["visib_fract"])) for r in ms])
         idx = np.clip(np.searchsorted(edges, inv, side="right") - 1, 0, len(edges) - 2)
         curve: list[Interval | None] = []

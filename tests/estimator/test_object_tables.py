@@ -67,6 +67,19 @@ def test_accuracy_table_counts_each_object_once_in_the_mean():
     assert lo <= 25.0 <= hi  # each object is constant on its pairs: a point interval
 
 
+def test_a_method_missing_on_some_objects_gets_no_mean_over_objects():
+    recs = [r for r in _records() if not (r["obj_name"] == "b" and r["method"].startswith("late"))]
+    t = accuracy_table(recs, ("ours", "late_fusion_soft_ransac"))
+    lf = t.columns.index("late_fusion_soft_ransac")
+    assert _value(_row(t, "a")[lf]) == 0.0 and _row(t, "b")[lf] == "-"
+    mean = _row(t, "mean over 2 objects")
+    assert mean[lf] == "-" and mean[-1] == "-"  # not a "mean over 2" of one object
+    assert _value(mean[t.columns.index("ours")]) == 75.0
+    assert _row(keypoint_table(recs), "mean over 2 objects")[3:] == ["-", "-", "-"]
+    curves = occlusion_curves(recs)
+    assert "late_fusion_soft_ransac" not in curves and "ours" in curves
+
+
 def test_accuracy_table_refuses_an_unevaluated_method():
     with pytest.raises(ValueError, match="diff"):
         accuracy_table(_records(), ("ours", "monocular"))
