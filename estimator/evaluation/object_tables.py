@@ -171,7 +171,7 @@ def accuracy_table(
             cells.append(
                 _interval([_success(r) for r in ms], ms, by_obj).format() if shown else "-"
             )
-        n = sum(1 for r in sel if r["method"] == present[0])
+        n = len({pair_key(r) for r in sel})  # the pairs any method ran on
         row += [n, *cells]
         if diff:
             row.append(_diff_cell(sel, diff[0], diff[1], _success, by_obj))

@@ -74,6 +74,7 @@ def test_a_method_missing_on_some_objects_gets_no_mean_over_objects():
     assert _value(_row(t, "a")[lf]) == 0.0 and _row(t, "b")[lf] == "-"
     mean = _row(t, "mean over 2 objects")
     assert mean[lf] == "-" and mean[-1] == "-"  # not a "mean over 2" of one object
+    assert _row(t, "b")[2] == 40 and mean[2] == 60  # pairs counted whichever method ran
     assert _value(mean[t.columns.index("ours")]) == 75.0
     assert _row(keypoint_table(recs), "mean over 2 objects")[3:] == ["-", "-", "-"]
     curves = occlusion_curves(recs)
