@@ -292,14 +292,17 @@ def test_a_checkpoint_from_before_new_fields_still_resumes():
         check_resume_compatible(old, TrainConfig(data=("a",), steps=5, geometric_augment={}), est)
 
 
-@pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*.yaml")), ids=lambda p: p.name)
+def _estimator_configs() -> list[Path]:
+    import yaml
+
+    paths = sorted((REPO / "configs").glob("*.yaml"))
+    return [p for p in paths if "obj_id" in (yaml.safe_load(p.read_text()) or {})]
+
+
+@pytest.mark.parametrize("path", _estimator_configs(), ids=lambda p: p.name)
 def test_committed_training_configs_load_and_warm_up_briefly(path):
     """Every committed estimator config loads, and its warm-up is a short start of the run,
     not the run itself (a copy-paste once set warmup_steps = steps in the PVNet configs)."""
-    import yaml
-
-    if "obj_id" not in yaml.safe_load(path.read_text()):
-        pytest.skip("not an estimator training config")
     cfg = load_config(path)
     assert cfg.warmup_steps <= cfg.steps // 10, (cfg.warmup_steps, cfg.steps)
     for d in (*cfg.data, *cfg.val_data):
