@@ -130,6 +130,23 @@ def oracle_choice(records: Sequence[EpisodeScores], move_names: Sequence[str]) -
     return table(records, "reward", move_names).argmax(1)
 
 
+def env_fixed_moves(env_kwargs: Mapping[str, object]) -> dict[str, np.ndarray]:
+    """``fixed_moves`` at the ``max_baseline`` of the env ``env_kwargs`` build.
+
+    The env (``StereoPose/Tabletop-v0``) is built once, so bad settings fail here, before any
+    worker starts.
+    """
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+
+    probe = gym.make("StereoPose/Tabletop-v0", **env_kwargs)
+    try:
+        return fixed_moves(float(probe.unwrapped.max_baseline))
+    finally:
+        probe.close()
+
+
 class PolicyRow(NamedTuple):
     """One row of the protocol's table (intervals over episodes)."""
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from agents.episode_scoring import EpisodeScores, PolicySpec, run_scoring
 from agents.make_env import load_env_kwargs
-from agents.protocol import fixed_moves, format_markdown, split_seeds, summarise
+from agents.protocol import env_fixed_moves, format_markdown, split_seeds, summarise
 from estimator.io import atomic_write_json, atomic_write_text
 
 
@@ -59,14 +59,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default="results/agent-protocol")
     args = p.parse_args(argv)
     env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
-    import gymnasium as gym
-
-    import envs  # noqa: F401  (registers the ids)
-
-    probe = gym.make("StereoPose/Tabletop-v0", **env_kwargs)
-    max_baseline = float(probe.unwrapped.max_baseline)
-    probe.close()
-    moves = fixed_moves(max_baseline)
+    moves = env_fixed_moves(env_kwargs)  # builds the env once: bad settings fail here
     specs = {"random": PolicySpec("random"), "heuristic": PolicySpec("heuristic")}
     for name, path in (("ppo", args.ppo), ("dqn", args.dqn), ("scorer", args.scorer)):
         if path is not None:

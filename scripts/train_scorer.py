@@ -20,7 +20,7 @@ import numpy as np
 
 from agents.episode_scoring import run_scoring
 from agents.make_env import load_env_kwargs
-from agents.protocol import VAL_SEED_OFFSET, fixed_moves, table
+from agents.protocol import VAL_SEED_OFFSET, env_fixed_moves, table
 from agents.scorer import fit_scorer, save_scorer
 
 
@@ -43,14 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.seed_offset < 0 or args.seed_offset + args.episodes > VAL_SEED_OFFSET:
         p.error(f"--seed-offset: the training seeds must stay below {VAL_SEED_OFFSET}")
     env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
-    import gymnasium as gym
-
-    import envs  # noqa: F401  (registers the ids)
-
-    probe = gym.make("StereoPose/Tabletop-v0", **env_kwargs)
-    max_baseline = float(probe.unwrapped.max_baseline)
-    probe.close()
-    moves = fixed_moves(max_baseline)
+    moves = env_fixed_moves(env_kwargs)  # builds the env once: bad settings fail here
     names = list(moves)
     start = time.perf_counter()
     seeds = [args.seed_offset + i for i in range(args.episodes)]
