@@ -27,13 +27,12 @@ Rows (``configs/scene_realism.yaml`` holds the scene settings of ``all``):
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import yaml
 
-from estimator.evaluation.ablation import ablation_table, merge_overrides, run_queue
+from estimator.evaluation.ablation import ablation_table, run_queue, train_command
 from estimator.io import atomic_write_text
 
 REALISM = "configs/scene_realism.yaml"
@@ -79,19 +78,14 @@ def _job(name: str, scene: dict, train: dict, args: argparse.Namespace) -> list[
         cmds.append([sys.executable, "scripts/render_wild.py", "--out", str(data),
                      "--object", args.object, "--splits", "train", "train_occluded", "val",
                      "--scene-config", str(scene_file)])  # fmt: skip
-    if not (run_dir / "estimator.pt").exists():
-        base = yaml.safe_load(Path(args.config).read_text())
-        merged = merge_overrides(
-            {"estimator": base.get("estimator") or {}},
-            train,
-            {"data": [str(data / "train"), str(data / "train_occluded")],
-             "val_data": [str(data / "val")], "steps": args.steps, "out_dir": str(run_dir),
-             "progress": False},
-        )  # fmt: skip
-        kv = [f"{k}={json.dumps(v)}" for k, v in merged.items()]  # JSON is YAML
-        resume = ["--resume"] if (run_dir / "last.pt").exists() else []
-        cmds.append([sys.executable, "scripts/train_estimator.py", "--config", args.config,
-                     *resume, *kv])  # fmt: skip
+    train_cmd = train_command(
+        args.config, run_dir, train,
+        {"data": [str(data / "train"), str(data / "train_occluded")],
+         "val_data": [str(data / "val")], "steps": args.steps, "out_dir": str(run_dir),
+         "progress": False},
+    )  # fmt: skip
+    if train_cmd:
+        cmds.append(train_cmd)
     if not (res_dir / "results.json").exists():
         held_out = [str(Path(args.plain_data) / s) for s in ("test", "test_occluded")]
         cmds.append([sys.executable, "scripts/evaluate_estimator.py",

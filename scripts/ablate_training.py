@@ -35,13 +35,10 @@ won alone), trained and scored the same way.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-import yaml
-
-from estimator.evaluation.ablation import ablation_table, merge_overrides, run_queue
+from estimator.evaluation.ablation import ablation_table, merge_overrides, run_queue, train_command
 from estimator.io import atomic_write_text
 
 CHANGES: dict[str, dict] = {
@@ -92,20 +89,13 @@ def rows(centres_file: str, combine: list[str] = ()) -> dict[str, dict]:
 
 def _job(name: str, overrides: dict, args: argparse.Namespace) -> list[list[str]]:
     """The commands of one row: train (or resume), then evaluate."""
-    base = yaml.safe_load(Path(args.config).read_text())
     run_dir = Path(args.runs) / name
     res_dir = Path(args.results) / name
-    cmds = []
-    if not (run_dir / "estimator.pt").exists():
-        merged = merge_overrides(
-            {"estimator": base.get("estimator") or {}},
-            overrides,
-            {"steps": args.steps, "out_dir": str(run_dir), "progress": False},
-        )  # fmt: skip
-        kv = [f"{k}={json.dumps(v)}" for k, v in merged.items()]  # JSON is YAML
-        resume = ["--resume"] if (run_dir / "last.pt").exists() else []
-        cmds.append([sys.executable, "scripts/train_estimator.py", "--config", args.config,
-                     *resume, *kv])  # fmt: skip
+    train_cmd = train_command(
+        args.config, run_dir, overrides,
+        {"steps": args.steps, "out_dir": str(run_dir), "progress": False},
+    )  # fmt: skip
+    cmds = [train_cmd] if train_cmd else []
     if not (res_dir / "results.json").exists():
         cmds.append([sys.executable, "scripts/evaluate_estimator.py",
                      "--checkpoint", str(run_dir / "estimator.pt"), "--data", *args.data,

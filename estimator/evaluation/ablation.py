@@ -10,15 +10,17 @@ each split's ADD(-S) < 0.1 d with its 95 % bootstrap interval and the paired dif
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from estimator.evaluation.compare import compare, load_per_pair
 
-__all__ = ["ablation_table", "best_val", "merge_overrides", "run_queue"]
+__all__ = ["ablation_table", "best_val", "merge_overrides", "run_queue", "train_command"]
 
 
 def merge_overrides(base: Mapping, *changes: Mapping) -> dict:
@@ -31,6 +33,31 @@ def merge_overrides(base: Mapping, *changes: Mapping) -> dict:
             else:
                 out[k] = v
     return out
+
+
+def train_command(config: str | os.PathLike, run_dir: Path, *changes: Mapping) -> list[str] | None:
+    """The ``scripts/train_estimator.py`` command of one row; None once it has exported.
+
+    Args:
+        config: the row's base training config (its ``estimator`` block is merged, not
+            replaced, by a change's).
+        run_dir: the row's run folder (``--resume`` when it holds a ``last.pt``).
+        changes: the row's overrides, applied in turn (see ``merge_overrides``).
+
+    Returns:
+        ``[python, train_estimator.py, --config, config, (--resume), key=value ...]``, each value
+        JSON (which YAML reads), or None when ``run_dir/estimator.pt`` exists.
+    """
+    import yaml
+
+    run_dir = Path(run_dir)
+    if (run_dir / "estimator.pt").exists():
+        return None
+    base = yaml.safe_load(Path(config).read_text()) or {}
+    merged = merge_overrides({"estimator": base.get("estimator") or {}}, *changes)
+    kv = [f"{k}={json.dumps(v)}" for k, v in merged.items()]
+    resume = ["--resume"] if (run_dir / "last.pt").exists() else []
+    return [sys.executable, "scripts/train_estimator.py", "--config", str(config), *resume, *kv]
 
 
 def run_queue(
