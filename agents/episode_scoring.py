@@ -139,41 +139,84 @@ def records_from_json(data: Sequence[Mapping[str, Any]]) -> list[EpisodeScores]:
     ]
 
 
-def check_training_env(spec: PolicySpec, env_kwargs: Mapping[str, Any]) -> None:
-    """Refuse a learned policy trained on other episodes than the ones it is scored on.
+TRAINING_RECORD = "env_settings.json"
+"""Written beside a PPO / DQN run's models by ``agents.train.train``: the resolved ``gym.make``
+settings of its training episodes and the SHA-256 of the estimator file behind them."""
 
-    A PPO / DQN zip is compared with the ``config.yaml`` of its run (beside it, or one folder
-    up for ``checkpoints/``), a scorer with the env settings in its file; a policy without a
-    record of its env passes.
 
-    Raises:
-        ValueError: listing the settings that differ.
-    """
-    if spec.kind not in ("ppo", "dqn", "scorer") or not spec.path:
-        return
+def training_record(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """What ``check_training_env`` compares: the settings (JSON) and the model files' hashes."""
+    return {"env_kwargs": _jsonable(env_kwargs), "files": sorted(file_ids(env_kwargs, {}).values())}
+
+
+def _recorded_env(spec: PolicySpec) -> tuple[dict[str, Any], str]:
+    """(the record of the episodes a learned policy was trained on, where it was read)."""
     path = Path(spec.path)
     if spec.kind == "scorer":
         import torch
 
-        saved = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
-        trained = saved.get("env_kwargs")
-        now = {k: str(v) for k, v in env_kwargs.items()}
-    else:
-        run = next((d / "config.yaml" for d in (path.parent, path.parent.parent)
-                    if (d / "config.yaml").exists()), None)  # fmt: skip
-        if run is None:
-            return
-        from agents.config import load_config
+        meta = torch.load(path, map_location="cpu", weights_only=True).get("meta", {})
+        if "env_kwargs" not in meta:
+            raise ValueError(f"scorer: {path} has no record of its training episodes")
+        rec = {"env_kwargs": meta["env_kwargs"]}
+        if "files" in meta:
+            rec["files"] = sorted(meta["files"].values())
+        return rec, str(path)
+    for d in (path.parent, path.parent.parent):
+        if (d / TRAINING_RECORD).exists():
+            import json
 
-        trained, now = _jsonable(load_config(run).env_settings()), _jsonable(env_kwargs)
-    if trained is None:
+            return json.loads((d / TRAINING_RECORD).read_text()), str(d / TRAINING_RECORD)
+    from agents.config import load_config
+
+    for d in (path.parent, path.parent.parent):  # a run from before the record was written
+        if (d / "config.yaml").exists():
+            rec = {"env_kwargs": _jsonable(load_config(d / "config.yaml").env_settings())}
+            return rec, str(d / "config.yaml")
+    manifest = path.parent / "manifest.json"  # a shipped model: its training config
+    if manifest.exists():
+        import json
+
+        entry = json.loads(manifest.read_text()).get(path.name, {})
+        if entry.get("config"):
+            rec = {"env_kwargs": _jsonable(load_config(entry["config"]).env_settings())}
+            return rec, f"{manifest} ({entry['config']})"
+    raise ValueError(
+        f"{spec.kind}: {path} has no record of the episodes it was trained on ({TRAINING_RECORD} "
+        "or config.yaml beside it or one folder up, or a manifest.json entry with its config): "
+        "its scores could not be told apart from those of a policy trained elsewhere"
+    )
+
+
+def check_training_env(spec: PolicySpec, env_kwargs: Mapping[str, Any]) -> None:
+    """Refuse a learned policy trained on other episodes than the ones it is scored on.
+
+    A PPO / DQN zip is compared with its run's ``TRAINING_RECORD`` (beside it or one folder
+    up), else the run's ``config.yaml``, else the config its ``manifest.json`` entry names; a
+    scorer with the record in its file. The estimator file is compared by its SHA-256 where the
+    record has it. A learned policy without any record is refused.
+
+    Raises:
+        ValueError: listing the settings that differ, or saying that there is no record.
+    """
+    if spec.kind not in ("ppo", "dqn", "scorer") or not spec.path:
         return
-    diff = sorted(k for k in set(trained) | set(now) if trained.get(k) != now.get(k))
-    if diff:
+    trained, where = _recorded_env(spec)
+    if spec.kind == "scorer":  # the scorer's file keeps str() of every value
+        now = {"env_kwargs": {k: str(v) for k, v in env_kwargs.items()}}
+    else:
+        now = {"env_kwargs": _jsonable(env_kwargs)}
+    problems = []
+    t_kw, n_kw = trained["env_kwargs"], now["env_kwargs"]
+    for k in sorted(set(t_kw) | set(n_kw)):
+        if t_kw.get(k) != n_kw.get(k):
+            problems.append(f"{k}: trained {t_kw.get(k)!r} vs now {n_kw.get(k)!r}")
+    if "files" in trained and trained["files"] != sorted(file_ids(env_kwargs, {}).values()):
+        problems.append("the estimator file's contents (SHA-256) differ")
+    if problems:
         raise ValueError(
-            f"{spec.kind}: {spec.path} was trained on other episodes than these; settings that "
-            + "differ: "
-            + "; ".join(f"{k}: trained {trained.get(k)!r} vs now {now.get(k)!r}" for k in diff)
+            f"{spec.kind}: {spec.path} was trained on other episodes than these (record: "
+            f"{where}); what differs: " + "; ".join(problems)
         )
 
 
@@ -209,14 +252,16 @@ _WORKER: dict[str, Any] = {}
 def _init_worker(env_kwargs: dict, specs: dict, moves: dict, keep_observation: bool) -> None:
     """Build this process's env and policies.
 
-    An error is kept and raised by each task: a Pool restarts a worker whose initializer
-    fails, forever.
+    An error is kept and raised by each task (the first task then reports it, with its cause).
     """
     _WORKER.clear()
     try:
         import torch
 
         torch.set_num_threads(1)
+        import cv2
+
+        cv2.setNumThreads(1)  # one core per worker: OpenCV's pool would oversubscribe them
         import gymnasium as gym
 
         import envs  # noqa: F401  (registers the ids)
@@ -246,7 +291,7 @@ def _close_worker() -> None:
     _WORKER.clear()
 
 
-def _file_ids(env_kwargs: Mapping[str, Any], specs: Mapping[str, tuple]) -> dict[str, str]:
+def file_ids(env_kwargs: Mapping[str, Any], specs: Mapping[str, tuple]) -> dict[str, str]:
     """SHA-256 of every model file the scores depend on (the estimator, the policies).
 
     In the cache's key, so a model retrained at the same path does not reuse the old scores.
@@ -299,7 +344,8 @@ def run_scoring(
     moves_l = {n: [float(x) for x in np.asarray(d).reshape(3)] for n, d in moves.items()}
     meta = {"env_kwargs": _jsonable(env_kwargs), "moves": moves_l,
             "policies": {n: list(s) for n, s in specs.items()},
-            "files": _file_ids(env_kwargs, specs)}  # fmt: skip
+            "files": file_ids(env_kwargs, specs),
+            "precision": _precision(env_kwargs)}  # fmt: skip
     done: dict[int, EpisodeScores] = {}
     if cache is not None and Path(cache).exists():
         data = _read_json(cache)
@@ -335,9 +381,10 @@ def run_scoring(
         if not chunks:
             pass  # everything was cached
         elif workers == 1 or len(chunks) == 1:
+            import cv2
             import torch
 
-            threads = torch.get_num_threads()
+            threads, cv_threads = torch.get_num_threads(), cv2.getNumThreads()
             _init_worker(*args)
             try:
                 for c in chunks:
@@ -345,15 +392,39 @@ def run_scoring(
             finally:
                 _close_worker()
                 torch.set_num_threads(threads)
+                cv2.setNumThreads(cv_threads)
         else:  # forkserver: a forked child would inherit the parent's EGL context
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+            # an executor, not a Pool: a worker killed (out of memory, a crash in EGL) raises
+            # BrokenProcessPool here instead of its task being dropped and the run hanging
             ctx = multiprocessing.get_context("forkserver")
-            with ctx.Pool(workers, initializer=_init_worker, initargs=args) as pool:
-                for results in pool.imap_unordered(_score_chunk, chunks):
-                    keep(results)
+            with ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=_init_worker, initargs=args
+            ) as pool:
+                pending = {pool.submit(_score_chunk, c) for c in chunks}
+                try:
+                    while pending:
+                        finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                        for f in finished:
+                            keep(f.result())
+                finally:
+                    for f in pending:
+                        f.cancel()
     finally:
         if bar is not None:
             bar.close()
     return [done[int(s)] for s in seeds]
+
+
+def _precision(env_kwargs: Mapping[str, Any]) -> str | None:
+    """The precision a checkpoint estimator runs at here (None for the analytic surrogate)."""
+    est = env_kwargs.get("estimator")
+    if not isinstance(est, (str, os.PathLike)) or not Path(est).is_file():
+        return None
+    from estimator.precision import resolve_precision
+
+    return resolve_precision(env_kwargs.get("precision") or "auto")
 
 
 def _jsonable(value: Any) -> Any:
@@ -384,10 +455,10 @@ def _write_observations(path: Path, records: Sequence[EpisodeScores]) -> None:
 def _read_observations(path: Path) -> dict[int, dict[str, np.ndarray]]:
     if not path.exists():
         return {}
-    with np.load(path) as z:
-        return {
-            int(s): {k: z[k][i] for k in ("ref", "query", "state")} for i, s in enumerate(z["seed"])
-        }
+    with np.load(path) as z:  # each z[key] reads the whole array: once per key
+        arrays = {k: z[k] for k in ("ref", "query", "state")}
+        seeds = z["seed"]
+    return {int(s): {k: a[i].copy() for k, a in arrays.items()} for i, s in enumerate(seeds)}
 
 
 def _read_json(path: str | os.PathLike) -> dict:

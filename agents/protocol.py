@@ -29,6 +29,12 @@ VAL_SEED_OFFSET = 20_000_000
 TEST_SEED_OFFSET = 30_000_000
 """Test episode ``i`` is reset with seed ``TEST_SEED_OFFSET + i``."""
 
+MIN_VAL_EPISODES = 200
+"""The issue's minimum of validation episodes (fewer: a smoke run, flagged in the table)."""
+
+MIN_TEST_EPISODES = 300
+"""The issue's minimum of test episodes."""
+
 MAX_EPISODES_PER_SPLIT = VAL_SEED_OFFSET // 2
 """Splits of at most this many episodes stay disjoint from each other and from training."""
 
@@ -192,8 +198,8 @@ def gap_fraction(
         seed: the resampling seed.
 
     Returns:
-        The fraction of the fixed-to-oracle gap the policy closes (NaN bounds where a resample
-        has no gap).
+        The fraction of the fixed-to-oracle gap the policy closes (resamples without a gap are
+        left out; NaN bounds when they are more than 5 % of them).
     """
     p, f, o = (np.asarray(x, np.float64) for x in (policy, fixed, oracle))
     if not (p.shape == f.shape == o.shape) or p.ndim != 1 or p.size == 0:
@@ -208,10 +214,10 @@ def gap_fraction(
     value = float(ratio(np.arange(p.size)))
     idx = np.random.default_rng(seed).integers(0, p.size, (n_boot, p.size))
     boots = ratio(idx)
-    if np.isnan(boots).any():
+    if np.isnan(boots).mean() > 0.05:  # the gap itself is not resolved by these episodes
         lo = hi = float("nan")
-    else:
-        lo, hi = (float(x) for x in np.quantile(boots, [0.025, 0.975]))
+    else:  # a rare resample without a gap says nothing about the ratio
+        lo, hi = (float(x) for x in np.nanquantile(boots, [0.025, 0.975]))
     return Interval(value, lo, hi, int(p.size), int(p.size))
 
 
@@ -333,6 +339,12 @@ def format_markdown(result: ProtocolResult) -> str:
     lines.append(
         "95 % bootstrap intervals over episodes; paired over the same test episodes. The oracle "
         "picks among the fixed moves only: a continuous policy can exceed it (a share above "
-        "100 %). Choose checkpoints and settings on the validation rows, never on test."
+        "100 %). DQN's actions are the first 32 of them (no forward/back move). Choose "
+        "checkpoints and settings on the validation rows, never on test."
     )
+    if result.n_val < MIN_VAL_EPISODES or result.n_test < MIN_TEST_EPISODES:
+        lines.append(
+            f"**A smoke run, not a result**: fewer than the protocol's {MIN_VAL_EPISODES} "
+            f"validation / {MIN_TEST_EPISODES} test episodes."
+        )
     return "\n".join(lines)

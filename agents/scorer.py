@@ -139,6 +139,8 @@ def fit_scorer(
         raise ValueError(f"state: expected ({E}, D), got {state.shape}")
     if rewards.ndim != 2 or rewards.shape[0] != E or not np.all(np.isfinite(rewards)):
         raise ValueError(f"rewards: expected finite ({E}, K), got {rewards.shape}")
+    if epochs < 1:
+        raise ValueError(f"epochs: expected >= 1, got {epochs!r}")
     if not 0 < held_out_fraction < 1:
         raise ValueError(f"held_out_fraction: expected in (0, 1), got {held_out_fraction!r}")
     n_held = max(1, round(held_out_fraction * E))

@@ -16,6 +16,7 @@ layout; ``load_config`` and ``config_from_dict`` are re-exported here.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import time
@@ -42,8 +43,9 @@ from agents.config import (  # noqa: F401  (re-exported)
     config_from_dict,
     load_config,
 )
+from agents.episode_scoring import TRAINING_RECORD, training_record
 from agents.make_env import make_vec_env
-from estimator.io import atomic_write, atomic_write_text
+from estimator.io import atomic_write, atomic_write_json, atomic_write_text
 
 CHECKPOINT_PREFIX = "ppo"
 """Checkpoint names of a PPO run (``ppo_<N>_steps.zip``); a DQN run's start ``dqn_``."""
@@ -195,6 +197,16 @@ def train(
     ckpt = last_checkpoint(ckpt_dir, prefix) if resume else None
 
     env_kwargs = config.env_settings()
+    # what check_training_env compares a scored policy's episodes with: the resolved settings
+    # and the estimator file's hash (the env_config file could change after training)
+    record = training_record(env_kwargs)
+    if resume and (run_dir / TRAINING_RECORD).exists():
+        if json.loads((run_dir / TRAINING_RECORD).read_text()) != record:
+            raise ValueError(
+                f"resume: {run_dir} was trained on other episodes ({run_dir / TRAINING_RECORD}) "
+                "than this config gives now (its env settings or the estimator file changed)"
+            )
+    atomic_write_json(run_dir / TRAINING_RECORD, record)
     threads_before = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
     model: BaseAlgorithm | None = None

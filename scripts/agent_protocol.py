@@ -1,8 +1,8 @@
 """The agent protocol: the best fixed move chosen on validation seeds, every policy on test seeds.
 
     python scripts/agent_protocol.py --env-config configs/agent_occluded.yaml \
-        --estimator checkpoints/estimator-mug.pt --ppo checkpoints/ppo-mug.zip \
-        --scorer checkpoints/scorer-mug.pt --val-episodes 200 --test-episodes 300 \
+        --estimator checkpoints/estimator-mug.pt --ppo runs/ppo-occluded/final_model.zip \
+        --scorer runs/scorer-mug.pt --val-episodes 200 --test-episodes 300 \
         --workers 2 --out results/agent-protocol
 
 1. Every fixed move (``agents.protocol.fixed_moves``: 10 directions x 4 lengths) and every
@@ -24,7 +24,7 @@ import argparse
 import time
 from pathlib import Path
 
-from agents.episode_scoring import EpisodeScores, PolicySpec, run_scoring
+from agents.episode_scoring import EpisodeScores, PolicySpec, check_training_env, run_scoring
 from agents.make_env import load_env_kwargs
 from agents.protocol import env_fixed_moves, format_markdown, split_seeds, summarise
 from estimator.io import atomic_write_json, atomic_write_text
@@ -66,6 +66,11 @@ def main(argv: list[str] | None = None) -> None:
             if not Path(path).exists():
                 p.error(f"--{name}: no file {path}")
             specs[name] = PolicySpec(name, path)
+    for spec in specs.values():  # before an hour of fixed moves, not after
+        try:
+            check_training_env(spec, env_kwargs)
+        except ValueError as err:
+            p.error(str(err))
     out = Path(args.out)
     start = time.perf_counter()
     val_seeds = split_seeds("val", args.val_episodes)

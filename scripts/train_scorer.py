@@ -5,7 +5,7 @@
         --data results/scorer-data/mug-occluded.json --out checkpoints/scorer-mug.pt
 
 1. Every fixed move (``agents.protocol.fixed_moves``) scored on ``--episodes`` training
-   episodes (seeds ``--seed-offset + i``, below the protocol's validation and test seeds),
+   episodes (seeds ``--seed-offset + i``, below ``agents.config.TRAIN_SEED_LIMIT``: training seeds),
    with each reset observation: cached in ``--data`` (+ ``.obs.npz``), resumable.
 2. ``agents.scorer.fit_scorer`` on them (the epoch kept by the reward of its choices on
    held-out training episodes); prints that record and writes the scorer to ``--out``.
@@ -18,9 +18,10 @@ import time
 
 import numpy as np
 
-from agents.episode_scoring import run_scoring
+from agents.config import TRAIN_SEED_LIMIT
+from agents.episode_scoring import file_ids, run_scoring
 from agents.make_env import load_env_kwargs
-from agents.protocol import VAL_SEED_OFFSET, env_fixed_moves, table
+from agents.protocol import env_fixed_moves, table
 from agents.scorer import fit_scorer, save_scorer
 
 
@@ -30,7 +31,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", default=None, help="'analytic' or a checkpoint (wins)")
     p.add_argument("--object", default=None)
     p.add_argument("--episodes", type=int, default=1500)
-    p.add_argument("--seed-offset", type=int, default=5_000_000)
+    p.add_argument("--seed-offset", type=int, default=500_000)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -40,8 +41,13 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     if args.episodes < 2:
         p.error(f"--episodes: expected >= 2, got {args.episodes}")
-    if args.seed_offset < 0 or args.seed_offset + args.episodes > VAL_SEED_OFFSET:
-        p.error(f"--seed-offset: the training seeds must stay below {VAL_SEED_OFFSET}")
+    if args.epochs < 1:
+        p.error(f"--epochs: expected >= 1, got {args.epochs}")
+    if args.seed_offset < 0 or args.seed_offset + args.episodes > TRAIN_SEED_LIMIT:
+        p.error(
+            f"--seed-offset: the training seeds (offset + episodes) must stay below "
+            f"{TRAIN_SEED_LIMIT} (the evaluation and protocol seeds start there)"
+        )
     env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
     moves = env_fixed_moves(env_kwargs)  # builds the env once: bad settings fail here
     names = list(moves)
@@ -63,6 +69,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     meta = {
         "env_kwargs": {k: str(v) for k, v in env_kwargs.items()},
+        "files": file_ids(env_kwargs, {}),
         "episodes": args.episodes,
         "seeds": [seeds[0], seeds[-1]],
         "best_epoch": fit.best_epoch,

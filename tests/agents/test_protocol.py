@@ -10,11 +10,13 @@ import torch
 
 from agents.config import PPOConfig
 from agents.episode_scoring import (
+    TRAINING_RECORD,
     EpisodeScores,
     PolicySpec,
     check_training_env,
     run_scoring,
     score_episode,
+    training_record,
 )
 from agents.make_env import load_env_kwargs
 from agents.policies import FixedPolicy, RandomPolicy, discrete_candidates
@@ -104,6 +106,15 @@ def test_gap_fraction_interval_covers_and_reports_no_gap():
     assert g.low < 0.3 < g.high and g.high - g.low < 0.05
     nogap = gap_fraction(p, f, f, n_boot=50)
     assert np.isnan(nogap.value)
+    # a gap in 5 episodes of 400: < 1 % of the resamples miss all five (left out)
+    o_five = f.copy()
+    o_five[:5] += 1.0
+    rare = gap_fraction(f, f, o_five, n_boot=500)
+    assert rare.value == 0.0 and rare.low == rare.high == 0.0
+    o_one = f.copy()  # in 1 of 400: ~37 % of the resamples have no gap, the bounds say so
+    o_one[0] += 1.0
+    one = gap_fraction(f, f, o_one, n_boot=500)
+    assert one.value == 0.0 and np.isnan(one.low) and np.isnan(one.high)
     with pytest.raises(ValueError, match="equal"):
         gap_fraction(p, f, o[:3])
 
@@ -176,6 +187,7 @@ def test_run_scoring_in_two_workers_matches_one_and_reports_a_broken_policy(tmp_
     assert [r.moves for r in one] == [r.moves for r in two]
     bad = tmp_path / "not_a_model.zip"
     bad.write_bytes(b"junk")
+    (tmp_path / TRAINING_RECORD).write_text(json.dumps(training_record(kw)))  # its record
     with pytest.raises(RuntimeError, match="building the env or a policy failed"):
         run_scoring([1, 2], kw, moves, {"ppo": PolicySpec("ppo", str(bad))}, workers=2,
                     progress=False, chunk=1)  # fmt: skip
@@ -191,6 +203,38 @@ def test_a_policy_trained_on_other_episodes_is_refused(tmp_path):
     with pytest.raises(ValueError, match="move_cost: trained 0.3 vs now None"):
         check_training_env(spec, {"estimator": "analytic"})
     check_training_env(spec, {"estimator": "analytic", "move_cost": 0.3})  # the same: passes
+
+
+def test_the_training_record_wins_and_holds_the_estimator_files_hash(tmp_path):
+    est = tmp_path / "est.pt"
+    est.write_bytes(b"weights v1")
+    kw = {"estimator": str(est), "object": "mug"}
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    zip_ = run / "checkpoints" / "ppo_64_steps.zip"
+    zip_.write_bytes(b"")
+    spec = PolicySpec("ppo", str(zip_))
+    with pytest.raises(ValueError, match="no record of the episodes"):
+        check_training_env(spec, kw)  # a learned policy without a record is refused
+    (run / TRAINING_RECORD).write_text(json.dumps(training_record(kw)))
+    (run / "config.yaml").write_text(PPOConfig(env_kwargs={"move_cost": 0.3}).to_yaml())
+    check_training_env(spec, kw)  # the record (one folder up) wins over config.yaml
+    est.write_bytes(b"weights v2")  # retrained at the same path
+    with pytest.raises(ValueError, match="SHA-256"):
+        check_training_env(spec, kw)
+
+
+def test_a_shipped_policy_is_checked_against_its_manifests_config(tmp_path):
+    cfg = tmp_path / "ppo.yaml"
+    cfg.write_text(PPOConfig(env_kwargs={"estimator": "analytic", "move_cost": 0.3}).to_yaml())
+    ship = tmp_path / "checkpoints"
+    ship.mkdir()
+    (ship / "ppo-mug.zip").write_bytes(b"")
+    (ship / "manifest.json").write_text(json.dumps({"ppo-mug.zip": {"config": str(cfg)}}))
+    spec = PolicySpec("ppo", str(ship / "ppo-mug.zip"))
+    check_training_env(spec, {"estimator": "analytic", "move_cost": 0.3})
+    with pytest.raises(ValueError, match="manifest.json"):
+        check_training_env(spec, {"estimator": "analytic"})
 
 
 def test_load_env_kwargs_reads_yaml_and_overrides(tmp_path):
@@ -240,3 +284,5 @@ def test_fit_scorer_rejects_bad_input():
         fit_scorer(ref.astype(np.float32), np.zeros((10, 2)), np.zeros((10, 3)))
     with pytest.raises(ValueError, match="obs_size"):
         CandidateScorer(3, 2, obs_size=20)
+    with pytest.raises(ValueError, match="epochs"):
+        fit_scorer(ref, np.zeros((10, 2)), np.zeros((10, 3)), epochs=0)

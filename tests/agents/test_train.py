@@ -8,6 +8,7 @@ import yaml
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from agents.episode_scoring import PolicySpec, check_training_env
 from agents.evaluate import evaluate
 from agents.policies import DiscreteMovePolicy
 from agents.train import (
@@ -97,6 +98,12 @@ def test_ppo_trains_saves_reloads_and_resumes(tmp_path, monitor_env):
     assert (run / "best_model.zip").exists() and (run / "eval" / "evaluations.npz").exists()
     assert list((run / "tb").glob("PPO_1/events.out.tfevents.*"))
     assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]
+    # the run's record of its episodes: the protocol accepts it for these, refuses others
+    check_training_env(PolicySpec("ppo", str(result.model_path)), cfg.env_settings())
+    with pytest.raises(ValueError, match="move_cost"):
+        check_training_env(
+            PolicySpec("ppo", str(result.model_path)), {"estimator": "analytic", "move_cost": 1.0}
+        )
 
     model = PPO.load(result.model_path, device="cpu")
     rng = np.random.default_rng(0)
