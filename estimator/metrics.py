@@ -35,6 +35,7 @@ __all__ = [
     "add_or_add_s",
     "add_s",
     "add_success",
+    "depth_lateral_error",
     "eval_points",
     "keypoint_error",
     "occlusion_bin",
@@ -263,6 +264,22 @@ def rotation_error_deg(R_est: np.ndarray, R_gt: np.ndarray) -> float:
     R_gt = _check_rotation("R_gt", R_gt)
     cos = 0.5 * (np.trace(R_est @ R_gt.T) - 1.0)
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def depth_lateral_error(t_est: np.ndarray, t_gt: np.ndarray) -> tuple[float, float]:
+    """The translation error split along the camera's optical axis and across it.
+
+    Args:
+        t_est: (3,) estimated translation in the camera frame (OpenCV: z forward), metres (or
+            a (4, 4) pose).
+        t_gt: (3,) ground-truth translation in the same frame (or a (4, 4) pose).
+
+    Returns:
+        ``(|dz|, ||(dx, dy)||)``, metres: the depth error, which a monocular method pays for
+        most, and the error in the image plane.
+    """
+    d = _check_translation("t_est", t_est) - _check_translation("t_gt", t_gt)
+    return float(abs(d[2])), float(np.hypot(d[0], d[1]))
 
 
 def translation_error(t_est: np.ndarray, t_gt: np.ndarray) -> float:

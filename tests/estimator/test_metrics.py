@@ -245,3 +245,15 @@ def test_eval_points_match_the_written_bop_model(tmp_path):
     raw = np.asarray(ply.vertices) / 1000.0  # what the toolkit's load_ply reads
     assert len(raw) == 8
     np.testing.assert_allclose(metrics.eval_points(obj), np.unique(raw, axis=0), atol=1e-9)
+
+
+def test_depth_lateral_error_splits_the_translation_error_along_the_optical_axis():
+    T_gt = np.eye(4)
+    T_gt[:3, 3] = [0.1, -0.05, 0.8]
+    T_est = T_gt.copy()
+    T_est[:3, 3] += [0.03, -0.04, -0.12]
+    dz, dxy = metrics.depth_lateral_error(T_est, T_gt)
+    assert dz == pytest.approx(0.12) and dxy == pytest.approx(0.05)
+    assert np.hypot(dz, dxy) == pytest.approx(metrics.translation_error(T_est, T_gt))
+    with pytest.raises(ValueError, match="t_est"):
+        metrics.depth_lateral_error(np.full(3, np.nan), T_gt)

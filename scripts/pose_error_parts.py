@@ -1,0 +1,106 @@
+"""Where each method's pose error lies: depth, image plane, rotation (per object and split).
+
+    python scripts/pose_error_parts.py results/ape-ours/results.json \
+        results/ape-pvnet-test/results.json results/ape-pvnet-occl/results.json
+
+Reads the per-pair poses of ``scripts/evaluate_estimator.py`` runs and the ground truth from
+the BOP split folders they were evaluated on (``results.json``'s ``data``), and prints, for
+every method and split over the pairs it found: the median depth error ``|dz|`` (along the
+reference camera's optical axis), the median error across it, the median rotation error, and
+the share of pairs whose depth error alone exceeds the ADD threshold 0.1 d (95 % bootstrap
+interval over scenes). A monocular method's failures are mostly the first; this says whether
+a baseline fails for the reason its design predicts or for another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from envs.objects import resolve_object
+from estimator.bop.read import read_scene_meta
+from estimator.evaluation.intervals import bootstrap_mean
+from estimator.metrics import depth_lateral_error, rotation_error_deg
+
+
+def _split_dirs(results: dict) -> dict[str, Path]:
+    """The split name -> its BOP folder, from a results file's ``data``."""
+    return {Path(d).name: Path(d) for d in results["data"]}
+
+
+def _objects(results: dict) -> dict[int, str]:
+    """obj_id -> the object spec its splits were rendered with (``lmo:1``, ``mug``)."""
+    out = {}
+    for info in results.get("seeds", {}).get("render", {}).values():
+        if "obj_id" in info and "object" in info:
+            out[int(info["obj_id"])] = str(info["object"])
+    return out
+
+
+def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
+    """One row per (object, split, method) of the results files' found pairs."""
+    gt_cache: dict[tuple, dict[int, np.ndarray]] = {}
+    acc: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    diameters: dict[str, float] = {}
+    for path in paths:
+        res = json.loads(Path(path).read_text())
+        dirs, objects = _split_dirs(res), _objects(res)
+        for r in res["per_pair"]:
+            if not r.get("found") or r.get("T_ref_obj") is None:
+                continue
+            obj_id, split = int(r["obj_id"]), r["split"]
+            if split not in dirs:
+                raise SystemExit(f"{path}: split {split!r} is not among its data {list(dirs)}")
+            spec = objects.get(obj_id)
+            if spec is None:
+                raise SystemExit(f"{path}: no render record of object {obj_id}")
+            if spec not in diameters:
+                diameters[spec] = float(resolve_object(spec).diameter)
+            key = (str(dirs[split]), int(r["scene_id"]), obj_id)
+            if key not in gt_cache:
+                scene = dirs[split] / f"{int(r['scene_id']):06d}"
+                gt_cache[key] = {m.im_id: m.T_cam_obj for m in read_scene_meta(scene, obj_id)}
+            T_gt = gt_cache[key][int(r["im_id"])]
+            T_est = np.asarray(r["T_ref_obj"], np.float64)
+            dz, dxy = depth_lateral_error(T_est, T_gt)
+            a = acc[(r.get("obj_name", str(obj_id)), split, r["method"])]
+            a["dz"].append(dz)
+            a["dxy"].append(dxy)
+            a["rot"].append(rotation_error_deg(T_est, T_gt))
+            a["depth_fails"].append(float(dz > 0.1 * diameters[spec]))
+            a["scene"].append(int(r["scene_id"]))
+    rows = []
+    for (obj, split, method), a in sorted(acc.items()):
+        rows.append({
+            "object": obj, "split": split, "method": method, "found": len(a["dz"]),
+            "median_dz_cm": 100 * float(np.median(a["dz"])),
+            "median_dxy_cm": 100 * float(np.median(a["dxy"])),
+            "median_rot_deg": float(np.median(a["rot"])),
+            "depth_alone_fails": bootstrap_mean(a["depth_fails"], a["scene"], n_boot),
+        })  # fmt: skip
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("results", nargs="+", help="results.json of scripts/evaluate_estimator.py")
+    p.add_argument("--n-boot", type=int, default=2000)
+    args = p.parse_args(argv)
+    for path in args.results:
+        if not Path(path).is_file():
+            p.error(f"results: no file {path}")
+    print("| object | split | method | found | median depth error | median image-plane error "
+          "| median rotation error | depth error alone > 0.1 d (%) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
+    for r in error_parts(args.results, args.n_boot):
+        print(f"| {r['object']} | {r['split']} | {r['method']} | {r['found']} | "
+              f"{r['median_dz_cm']:.2f} cm | {r['median_dxy_cm']:.2f} cm | "
+              f"{r['median_rot_deg']:.1f} deg | {r['depth_alone_fails'].format()} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
