@@ -136,6 +136,26 @@ def oracle_choice(records: Sequence[EpisodeScores], move_names: Sequence[str]) -
     return table(records, "reward", move_names).argmax(1)
 
 
+def move_headroom(records: Sequence[EpisodeScores], move_names: Sequence[str]) -> str:
+    """How much the choice among the fixed moves matters on these episodes (one paragraph).
+
+    The best fixed move's mean reward and success against the oracle's (each episode's best
+    move) and against a uniform pick among the moves, and how many episodes some / every /
+    no move solves: a first look at a split before anything is trained for it.
+    """
+    R = table(records, "reward", move_names)
+    S = table(records, "success", move_names) > 0.5
+    j = move_names.index(best_fixed(records, move_names))
+    some, every = S.any(1), S.all(1)
+    return (
+        f"{len(records)} episodes, {len(move_names)} fixed moves: best fixed "
+        f"{move_names[j]} reward {R[:, j].mean():.3f}, success {100 * S[:, j].mean():.1f} %; "
+        f"oracle reward {R.max(1).mean():.3f}, success {100 * some.mean():.1f} %; a uniform "
+        f"pick reward {R.mean():.3f}, success {100 * S.mean():.1f} %. Some move succeeds in "
+        f"{int(some.sum())}, every move in {int(every.sum())}, none in {int((~some).sum())}."
+    )
+
+
 def env_fixed_moves(env_kwargs: Mapping[str, object]) -> dict[str, np.ndarray]:
     """``fixed_moves`` at the ``max_baseline`` of the env ``env_kwargs`` build.
 

@@ -26,7 +26,13 @@ from pathlib import Path
 
 from agents.episode_scoring import EpisodeScores, PolicySpec, check_training_env, run_scoring
 from agents.make_env import load_env_kwargs
-from agents.protocol import env_fixed_moves, format_markdown, split_seeds, summarise
+from agents.protocol import (
+    env_fixed_moves,
+    format_markdown,
+    move_headroom,
+    split_seeds,
+    summarise,
+)
 from estimator.io import atomic_write_json, atomic_write_text
 
 
@@ -57,6 +63,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--n-boot", type=int, default=2000)
     p.add_argument("--out", default="results/agent-protocol")
+    p.add_argument("--headroom-only", action="store_true",
+                   help="score the fixed moves on the validation episodes only and print how "
+                        "much the choice of move matters there (no policy, no test)")  # fmt: skip
     args = p.parse_args(argv)
     env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
     moves = env_fixed_moves(env_kwargs)  # builds the env once: bad settings fail here
@@ -73,6 +82,12 @@ def main(argv: list[str] | None = None) -> None:
             p.error(str(err))
     out = Path(args.out)
     start = time.perf_counter()
+    if args.headroom_only:
+        val_seeds = split_seeds("val", args.val_episodes)
+        recs = run_scoring(val_seeds, moves=moves, cache=out / "val-moves.json",
+                           env_kwargs=env_kwargs, workers=args.workers)  # fmt: skip
+        print(move_headroom(recs, list(moves)))
+        return
     val_seeds = split_seeds("val", args.val_episodes)
     test_seeds = split_seeds("test", args.test_episodes)
     common = {"env_kwargs": env_kwargs, "workers": args.workers}

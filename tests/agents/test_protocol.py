@@ -27,6 +27,7 @@ from agents.protocol import (
     fixed_moves,
     format_markdown,
     gap_fraction,
+    move_headroom,
     split_seeds,
     summarise,
 )
@@ -95,6 +96,19 @@ def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
     assert "chosen on 4 validation episodes: a" in text and "| p |" in text
     with pytest.raises(ValueError, match="disjoint"):
         summarise(val, val, ["a", "b"], [], n_boot=10)
+
+
+def test_move_headroom_counts_what_the_choice_of_move_can_win():
+    eps = [
+        _episode(1, {"a": 1.0, "b": 0.0}),  # only a succeeds
+        _episode(2, {"a": 0.9, "b": 0.8}),  # both do
+        _episode(3, {"a": 0.1, "b": 0.2}),  # neither
+    ]
+    text = move_headroom(eps, ["a", "b"])
+    assert "best fixed a reward 0.667, success 66.7 %" in text
+    assert "oracle reward 0.700, success 66.7 %" in text
+    assert "a uniform pick reward 0.500, success 50.0 %" in text
+    assert "Some move succeeds in 2, every move in 1, none in 1." in text
 
 
 def test_gap_fraction_interval_covers_and_reports_no_gap():
