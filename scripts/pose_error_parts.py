@@ -32,6 +32,22 @@ def _split_dirs(results: dict) -> dict[str, Path]:
     return {Path(d).name: Path(d) for d in results["data"]}
 
 
+def _diameter(split_dir: Path, obj_id: int, render_spec: str | None) -> float:
+    """The object's diameter, metres.
+
+    From the dataset's ``models/models_info.json`` (BOP, millimetres), else from the object
+    the split was rendered with.
+    """
+    info = split_dir.parent / "models" / "models_info.json"
+    if info.exists():
+        entry = json.loads(info.read_text()).get(str(obj_id))
+        if entry and "diameter" in entry:
+            return float(entry["diameter"]) / 1000.0
+    if render_spec is None:
+        raise SystemExit(f"{split_dir}: no models_info.json entry nor render record of {obj_id}")
+    return float(resolve_object(render_spec).diameter)
+
+
 def _objects(results: dict) -> dict[int, str]:
     """obj_id -> the object spec its splits were rendered with (``lmo:1``, ``mug``)."""
     out = {}
@@ -45,7 +61,7 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
     """One row per (object, split, method) of the results files' found pairs."""
     gt_cache: dict[tuple, dict[int, np.ndarray]] = {}
     acc: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
-    diameters: dict[str, float] = {}
+    diameters: dict[tuple, float] = {}
     for path in paths:
         res = json.loads(Path(path).read_text())
         dirs, objects = _split_dirs(res), _objects(res)
@@ -55,11 +71,9 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
             obj_id, split = int(r["obj_id"]), r["split"]
             if split not in dirs:
                 raise SystemExit(f"{path}: split {split!r} is not among its data {list(dirs)}")
-            spec = objects.get(obj_id)
-            if spec is None:
-                raise SystemExit(f"{path}: no render record of object {obj_id}")
-            if spec not in diameters:
-                diameters[spec] = float(resolve_object(spec).diameter)
+            dkey = (str(dirs[split]), obj_id)
+            if dkey not in diameters:
+                diameters[dkey] = _diameter(dirs[split], obj_id, objects.get(obj_id))
             key = (str(dirs[split]), int(r["scene_id"]), obj_id)
             if key not in gt_cache:
                 scene = dirs[split] / f"{int(r['scene_id']):06d}"
@@ -71,7 +85,7 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
             a["dz"].append(dz)
             a["dxy"].append(dxy)
             a["rot"].append(rotation_error_deg(T_est, T_gt))
-            a["depth_fails"].append(float(dz > 0.1 * diameters[spec]))
+            a["depth_fails"].append(float(dz > 0.1 * diameters[dkey]))
             a["scene"].append(int(r["scene_id"]))
     rows = []
     for (obj, split, method), a in sorted(acc.items()):

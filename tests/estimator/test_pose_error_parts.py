@@ -1,0 +1,51 @@
+"""scripts/pose_error_parts.py: the depth / image-plane / rotation split of the pose errors."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from estimator.bop.read import read_scene_meta
+from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("parts", REPO / "scripts" / "pose_error_parts.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, capsys):
+    root = make_tiny_bop(tmp_path / "tiny", n_train=0, n_test=1, n_views=3)
+    metas = read_scene_meta(root / "test" / "000000", OBJ_ID)
+    diameter = json.loads((root / "models" / "models_info.json").read_text())[str(OBJ_ID)]
+    d = float(diameter["diameter"]) / 1000.0
+    rows = []
+    for i, m in enumerate(metas):  # depth off by 0.2 d, 0.05 d, 0.3 d; 1 cm across; 10 deg
+        T = m.T_cam_obj.copy()
+        T[:3, 3] += [0.006, 0.008, (0.2, 0.05, 0.3)[i] * d]
+        T[:3, :3] = Rotation.from_rotvec([0.0, 0.0, np.radians(10.0)]).as_matrix() @ T[:3, :3]
+        rows.append({"method": "m", "obj_id": OBJ_ID, "obj_name": "tinybox", "split": "test",
+                     "scene_id": 0, "im_id": m.im_id, "found": True, "T_ref_obj": T.tolist()})
+    rows.append(dict(rows[0], found=False, T_ref_obj=None))  # not found: left out
+    res = tmp_path / "results.json"
+    res.write_text(json.dumps({"data": [str(root / "test")], "per_pair": rows}))
+    mod = _script()
+    (row,) = mod.error_parts([str(res)], n_boot=100)
+    assert row["found"] == 3
+    assert row["median_dz_cm"] == pytest.approx(100 * 0.2 * d)
+    assert row["median_dxy_cm"] == pytest.approx(1.0)
+    assert row["median_rot_deg"] == pytest.approx(10.0, abs=1e-6)
+    assert row["depth_alone_fails"].value == pytest.approx(2 / 3)
+    mod.main([str(res), "--n-boot", "100"])
+    assert "| tinybox | test | m | 3 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        mod.main([str(tmp_path / "missing.json")])
