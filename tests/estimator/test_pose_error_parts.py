@@ -33,8 +33,18 @@ def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, caps
         T = m.T_cam_obj.copy()
         T[:3, 3] += [0.006, 0.008, (0.2, 0.05, 0.3)[i] * d]
         T[:3, :3] = Rotation.from_rotvec([0.0, 0.0, np.radians(10.0)]).as_matrix() @ T[:3, :3]
-        rows.append({"method": "m", "obj_id": OBJ_ID, "obj_name": "tinybox", "split": "test",
-                     "scene_id": 0, "im_id": m.im_id, "found": True, "T_ref_obj": T.tolist()})
+        rows.append(
+            {
+                "method": "m",
+                "obj_id": OBJ_ID,
+                "obj_name": "tinybox",
+                "split": "test",
+                "scene_id": 0,
+                "im_id": m.im_id,
+                "found": True,
+                "T_ref_obj": T.tolist(),
+            }
+        )
     rows.append(dict(rows[0], found=False, T_ref_obj=None))  # not found: left out
     res = tmp_path / "results.json"
     res.write_text(json.dumps({"data": [str(root / "test")], "per_pair": rows}))
