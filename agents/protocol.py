@@ -145,12 +145,16 @@ def move_headroom(records: Sequence[EpisodeScores], move_names: Sequence[str]) -
     """
     R = table(records, "reward", move_names)
     S = table(records, "success", move_names) > 0.5
+    L = table(records, "travel_m", move_names)
     j = move_names.index(best_fixed(records, move_names))
+    pick = R.argmax(1)  # the oracle's move in each episode
+    rows = np.arange(len(records))
     some, every = S.any(1), S.all(1)
     return (
         f"{len(records)} episodes, {len(move_names)} fixed moves: best fixed "
-        f"{move_names[j]} reward {R[:, j].mean():.3f}, success {100 * S[:, j].mean():.1f} %; "
-        f"oracle reward {R.max(1).mean():.3f}, success {100 * some.mean():.1f} %; a uniform "
+        f"{move_names[j]} reward {R[:, j].mean():.3f}, success {100 * S[:, j].mean():.1f} %, "
+        f"travel {L[:, j].mean():.3f} m; oracle reward {R.max(1).mean():.3f}, success "
+        f"{100 * S[rows, pick].mean():.1f} %, travel {L[rows, pick].mean():.3f} m; a uniform "
         f"pick reward {R.mean():.3f}, success {100 * S.mean():.1f} %. Some move succeeds in "
         f"{int(some.sum())}, every move in {int(every.sum())}, none in {int((~some).sum())}."
     )

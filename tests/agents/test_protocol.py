@@ -105,8 +105,8 @@ def test_move_headroom_counts_what_the_choice_of_move_can_win():
         _episode(3, {"a": 0.1, "b": 0.2}),  # neither
     ]
     text = move_headroom(eps, ["a", "b"])
-    assert "best fixed a reward 0.667, success 66.7 %" in text
-    assert "oracle reward 0.700, success 66.7 %" in text
+    assert "best fixed a reward 0.667, success 66.7 %, travel 0.100 m" in text
+    assert "oracle reward 0.700, success 66.7 %, travel 0.100 m" in text
     assert "a uniform pick reward 0.500, success 50.0 %" in text
     assert "Some move succeeds in 2, every move in 1, none in 1." in text
 
