@@ -13,6 +13,7 @@ cache written atomically after every chunk, so a killed run resumes where it sto
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import os
 from collections.abc import Mapping, Sequence
@@ -164,8 +165,6 @@ def _recorded_env(spec: PolicySpec) -> tuple[dict[str, Any], str]:
         return rec, str(path)
     for d in (path.parent, path.parent.parent):
         if (d / TRAINING_RECORD).exists():
-            import json
-
             return json.loads((d / TRAINING_RECORD).read_text()), str(d / TRAINING_RECORD)
     from agents.config import load_config
 
@@ -175,8 +174,6 @@ def _recorded_env(spec: PolicySpec) -> tuple[dict[str, Any], str]:
             return rec, str(d / "config.yaml")
     manifest = path.parent / "manifest.json"  # a shipped model: its training config
     if manifest.exists():
-        import json
-
         entry = json.loads(manifest.read_text()).get(path.name, {})
         if entry.get("config"):
             rec = {"env_kwargs": _jsonable(load_config(entry["config"]).env_settings())}
@@ -462,6 +459,4 @@ def _read_observations(path: Path) -> dict[int, dict[str, np.ndarray]]:
 
 
 def _read_json(path: str | os.PathLike) -> dict:
-    import json
-
     return json.loads(Path(path).read_text())

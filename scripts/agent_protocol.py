@@ -82,15 +82,13 @@ def main(argv: list[str] | None = None) -> None:
             p.error(str(err))
     out = Path(args.out)
     start = time.perf_counter()
+    val_seeds = split_seeds("val", args.val_episodes)
+    common = {"env_kwargs": env_kwargs, "workers": args.workers}
     if args.headroom_only:
-        val_seeds = split_seeds("val", args.val_episodes)
-        recs = run_scoring(val_seeds, moves=moves, cache=out / "val-moves.json",
-                           env_kwargs=env_kwargs, workers=args.workers)  # fmt: skip
+        recs = run_scoring(val_seeds, moves=moves, cache=out / "val-moves.json", **common)
         print(move_headroom(recs, list(moves)))
         return
-    val_seeds = split_seeds("val", args.val_episodes)
     test_seeds = split_seeds("test", args.test_episodes)
-    common = {"env_kwargs": env_kwargs, "workers": args.workers}
     scored = {}
     for split, seeds in (("val", val_seeds), ("test", test_seeds)):
         print(f"{split}: {len(moves)} fixed moves and {list(specs)} x {len(seeds)} episodes")
