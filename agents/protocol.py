@@ -183,8 +183,8 @@ class PolicyRow(NamedTuple):
     name: str
     reward: Interval
     success: Interval
-    mean_add_m: float
-    mean_travel_m: float
+    add_m: Interval
+    travel_m: Interval
 
 
 class Comparison(NamedTuple):
@@ -297,8 +297,8 @@ def summarise(
             name,
             bootstrap_mean(values["reward"], groups, n_boot),
             bootstrap_mean(values["success"], groups, n_boot),
-            float(np.mean(values["add"])),
-            float(np.mean(values["travel_m"])),
+            bootstrap_mean(values["add"], groups, n_boot),
+            bootstrap_mean(values["travel_m"], groups, n_boot),
         )
 
     def of(name: str, records=test) -> dict[str, np.ndarray]:
@@ -345,7 +345,7 @@ def format_markdown(result: ProtocolResult) -> str:
     for r in result.rows:
         lines.append(
             f"| {r.name} | {r.reward.format(1.0, 3)} | {r.success.format()} | "
-            f"{100 * r.mean_add_m:.2f} cm | {r.mean_travel_m:.3f} m |"
+            f"{r.add_m.format(100.0, 2)} cm | {r.travel_m.format(1.0, 3)} m |"
         )
     lines += ["", f"| policy - {result.best_fixed} | reward | success (points) | "
               "share of the fixed-to-oracle gap | reward - best fixed on test |",

@@ -114,8 +114,8 @@ def main(argv: list[str] | None = None) -> None:
                     "name": r.name,
                     "reward": r.reward._asdict(),
                     "success": r.success._asdict(),
-                    "mean_add_m": r.mean_add_m,
-                    "mean_travel_m": r.mean_travel_m,
+                    "add_m": r.add_m._asdict(),
+                    "travel_m": r.travel_m._asdict(),
                 }
                 for r in result.rows
             ],  # fmt: skip

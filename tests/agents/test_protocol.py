@@ -86,6 +86,9 @@ def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
     names = [r.name for r in res.rows]
     assert names[0] == "p" and "a (best fixed on val)" in names
     assert "b (best fixed on these test episodes)" in names
+    p_row = res.rows[0]  # p: reward 0.4 every episode -> ADD 0.6 cm, travel 0.1 m
+    assert p_row.add_m.value == pytest.approx(0.006) and p_row.add_m.low == pytest.approx(0.006)
+    assert p_row.travel_m.value == pytest.approx(0.1) and p_row.travel_m.n == 5
     (cmp,) = res.comparisons
     assert cmp.reward.value == pytest.approx(0.2)
     # oracle = b every episode (0.6): p closes (0.4 - 0.2) / (0.6 - 0.2) = half the gap
@@ -94,6 +97,7 @@ def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
     assert [r.name for r in res.val_rows] == ["a (best fixed)"]  # p was not scored on val
     text = format_markdown(res)
     assert "chosen on 4 validation episodes: a" in text and "| p |" in text
+    assert "0.60 [0.60, 0.60] cm | 0.100 [0.100, 0.100] m" in text
     with pytest.raises(ValueError, match="disjoint"):
         summarise(val, val, ["a", "b"], [], n_boot=10)
 
