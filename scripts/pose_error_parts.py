@@ -10,6 +10,12 @@ reference camera's optical axis), the median error across it, the median rotatio
 the share of pairs whose depth error alone exceeds the ADD threshold 0.1 d (95 % bootstrap
 interval over scenes). A monocular method's failures are mostly the first; this says whether
 a baseline fails for the reason its design predicts or for another.
+
+A second table bins every pair (found or not) by ADD(-S) in units of the threshold: the
+successes, the near misses (1-1.5x and 1.5-2x the threshold) and the rest. A finer fine grid
+only helps where the fine level's quantisation is what fails a pair, so the near misses bound
+what it can win (issue 15: the fine cell against the paper's 0.5 cm); the fine cell of each
+checkpoint is printed in units of the threshold.
 """
 
 from __future__ import annotations
@@ -99,6 +105,52 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
     return rows
 
 
+NEAR_MISS_EDGES = (1.0, 1.5, 2.0)
+"""ADD(-S) bin edges, in units of the threshold 0.1 d."""
+
+
+def near_misses(paths: list[str], n_boot: int = 2000) -> list[dict]:
+    """One row per (object, split, method): every pair binned by ADD(-S) / (0.1 d).
+
+    A pair that was not found counts in the last bin. Returns the share of each bin (the
+    near-miss bins with 95 % bootstrap intervals over scenes) and the checkpoint's fine cell
+    over the threshold.
+    """
+    acc: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    cells: dict[str, float] = {}
+    for path in paths:
+        res = json.loads(Path(path).read_text())
+        dirs, objects = _split_dirs(res), _objects(res)
+        for ck in res.get("checkpoints", []):
+            cfg = ck.get("estimator_config", {})
+            if cfg.get("use_fine") and ck.get("object"):
+                spec = objects.get(int(ck["obj_id"]), ck["object"])
+                d = float(resolve_object(str(spec)).diameter)
+                fine_cube = cfg["fine_range_factor"] * d  # fine_spacing None: the cube / shape
+                cell = cfg.get("fine_spacing") or fine_cube / cfg["fine_shape"][0]
+                cells[str(ck["object"])] = float(cell) / (0.1 * d)
+        for r in res["per_pair"]:
+            split = r["split"]
+            d = _diameter(dirs[split], int(r["obj_id"]), objects.get(int(r["obj_id"])))
+            ratio = float(r["add"]) / (0.1 * d) if r.get("found") else float("inf")
+            a = acc[(r.get("obj_name", str(r["obj_id"])), split, r["method"])]
+            a["ratio"].append(ratio)
+            a["scene"].append(int(r["scene_id"]))
+    rows = []
+    lo, mid, hi = NEAR_MISS_EDGES
+    for (obj, split, method), a in sorted(acc.items()):
+        x = np.asarray(a["ratio"])
+        rows.append({
+            "object": obj, "split": split, "method": method, "pairs": x.size,
+            "success": float(np.mean(x < lo)),
+            "near_1_15": bootstrap_mean((x >= lo) & (x < mid), a["scene"], n_boot),
+            "near_15_2": bootstrap_mean((x >= mid) & (x < hi), a["scene"], n_boot),
+            "worse": float(np.mean(x >= hi)),
+            "fine_cell_over_threshold": cells.get(obj, float("nan")),
+        })  # fmt: skip
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("results", nargs="+", help="results.json of scripts/evaluate_estimator.py")
@@ -114,6 +166,14 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| {r['object']} | {r['split']} | {r['method']} | {r['found']} | "
               f"{r['median_dz_cm']:.2f} cm | {r['median_dxy_cm']:.2f} cm | "
               f"{r['median_rot_deg']:.1f} deg | {r['depth_alone_fails'].format()} |")  # fmt: skip
+    print()
+    print("| object | split | method | pairs | success (%) | 1-1.5x threshold (%) "
+          "| 1.5-2x (%) | > 2x or not found (%) | fine cell / threshold |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in near_misses(args.results, args.n_boot):
+        print(f"| {r['object']} | {r['split']} | {r['method']} | {r['pairs']} | "
+              f"{100 * r['success']:.1f} | {r['near_1_15'].format()} | {r['near_15_2'].format()} | "
+              f"{100 * r['worse']:.1f} | {r['fine_cell_over_threshold']:.2f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

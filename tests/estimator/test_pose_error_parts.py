@@ -42,6 +42,7 @@ def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, caps
                 "scene_id": 0,
                 "im_id": m.im_id,
                 "found": True,
+                "add": (0.05, 0.12, 0.3)[i] * d,  # 0.5x, 1.2x, 3x the threshold 0.1 d
                 "T_ref_obj": T.tolist(),
             }
         )
@@ -55,7 +56,13 @@ def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, caps
     assert row["median_dxy_cm"] == pytest.approx(1.0)
     assert row["median_rot_deg"] == pytest.approx(10.0, abs=1e-6)
     assert row["depth_alone_fails"].value == pytest.approx(2 / 3)
+    (near,) = mod.near_misses([str(res)], n_boot=100)  # the not-found pair counts as worse
+    assert near["pairs"] == 4 and near["success"] == pytest.approx(0.25)
+    assert near["near_1_15"].value == pytest.approx(0.25) and near["near_15_2"].value == 0.0
+    assert near["worse"] == pytest.approx(0.5)
+    assert np.isnan(near["fine_cell_over_threshold"])  # no checkpoint record in this file
     mod.main([str(res), "--n-boot", "100"])
-    assert "| tinybox | test | m | 3 |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "| tinybox | test | m | 3 |" in out and "| tinybox | test | m | 4 | 25.0 |" in out
     with pytest.raises(SystemExit):
         mod.main([str(tmp_path / "missing.json")])
