@@ -61,6 +61,15 @@ def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, caps
     assert near["near_1_15"].value == pytest.approx(0.25) and near["near_15_2"].value == 0.0
     assert near["worse"] == pytest.approx(0.5)
     assert np.isnan(near["fine_cell_over_threshold"])  # no checkpoint record in this file
+    fine = {"use_fine": True, "fine_range_factor": 1.5, "fine_shape": [16, 16, 16]}
+    ck = {"object": "mug", "obj_id": OBJ_ID, "estimator_config": {**fine, "fine_spacing": None}}
+    named = [dict(r, obj_name="mug") for r in rows]
+    res.write_text(
+        json.dumps({"data": [str(root / "test")], "per_pair": named, "checkpoints": [ck]})
+    )
+    (near,) = mod.near_misses([str(res)], n_boot=100)  # 1.5 d / 16 cells over 0.1 d
+    assert near["fine_cell_over_threshold"] == pytest.approx(0.9375)
+    res.write_text(json.dumps({"data": [str(root / "test")], "per_pair": rows}))
     mod.main([str(res), "--n-boot", "100"])
     out = capsys.readouterr().out
     assert "| tinybox | test | m | 3 |" in out and "| tinybox | test | m | 4 | 25.0 |" in out
