@@ -21,6 +21,7 @@ checkpoint is printed in units of the threshold.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -31,6 +32,7 @@ from envs.objects import resolve_object
 from estimator.bop.read import read_scene_meta
 from estimator.evaluation.intervals import bootstrap_mean
 from estimator.metrics import depth_lateral_error, rotation_error_deg
+from estimator.model.config import EstimatorConfig
 
 
 def _split_dirs(results: dict) -> dict[str, Path]:
@@ -38,8 +40,9 @@ def _split_dirs(results: dict) -> dict[str, Path]:
     return {Path(d).name: Path(d) for d in results["data"]}
 
 
+@functools.cache
 def _diameter(split_dir: Path, obj_id: int, render_spec: str | None) -> float:
-    """The object's diameter, metres.
+    """The object's diameter, metres (read once per split and object).
 
     From the dataset's ``models/models_info.json`` (BOP, millimetres), else from the object
     the split was rendered with.
@@ -67,7 +70,6 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
     """One row per (object, split, method) of the results files' found pairs."""
     gt_cache: dict[tuple, dict[int, np.ndarray]] = {}
     acc: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
-    diameters: dict[tuple, float] = {}
     for path in paths:
         res = json.loads(Path(path).read_text())
         dirs, objects = _split_dirs(res), _objects(res)
@@ -77,9 +79,7 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
             obj_id, split = int(r["obj_id"]), r["split"]
             if split not in dirs:
                 raise SystemExit(f"{path}: split {split!r} is not among its data {list(dirs)}")
-            dkey = (str(dirs[split]), obj_id)
-            if dkey not in diameters:
-                diameters[dkey] = _diameter(dirs[split], obj_id, objects.get(obj_id))
+            diameter = _diameter(dirs[split], obj_id, objects.get(obj_id))
             key = (str(dirs[split]), int(r["scene_id"]), obj_id)
             if key not in gt_cache:
                 scene = dirs[split] / f"{int(r['scene_id']):06d}"
@@ -91,7 +91,7 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
             a["dz"].append(dz)
             a["dxy"].append(dxy)
             a["rot"].append(rotation_error_deg(T_est, T_gt))
-            a["depth_fails"].append(float(dz > 0.1 * diameters[dkey]))
+            a["depth_fails"].append(float(dz > 0.1 * diameter))
             a["scene"].append(int(r["scene_id"]))
     rows = []
     for (obj, split, method), a in sorted(acc.items()):
@@ -126,9 +126,8 @@ def near_misses(paths: list[str], n_boot: int = 2000) -> list[dict]:
             if cfg.get("use_fine") and ck.get("object"):
                 spec = objects.get(int(ck["obj_id"]), ck["object"])
                 d = float(resolve_object(str(spec)).diameter)
-                fine_cube = cfg["fine_range_factor"] * d  # fine_spacing None: the cube / shape
-                cell = cfg.get("fine_spacing") or fine_cube / cfg["fine_shape"][0]
-                cells[str(ck["object"])] = float(cell) / (0.1 * d)
+                _, cell = EstimatorConfig.from_dict(cfg).fine_grid(d)
+                cells[str(ck["object"])] = cell / (0.1 * d)
         for r in res["per_pair"]:
             split = r["split"]
             d = _diameter(dirs[split], int(r["obj_id"]), objects.get(int(r["obj_id"])))
