@@ -98,6 +98,13 @@ class RunSettings:
     """Checkpoint every this many env steps (total across envs)."""
     device: str = "cpu"
     """Torch device of the policy."""
+    replay_data: str | None = None
+    """A ``run_scoring`` cache of training episodes with every candidate scored and the reset
+    observations kept (``scripts/train_scorer.py --data``): train on them replayed
+    (``agents.replay.ReplayDiscreteEnv``, ``TabletopDiscrete-v0`` only) instead of the live
+    env, evaluating on the ``replay_held_out`` share of them. None: the live env."""
+    replay_held_out: float = 0.2
+    """Share of ``replay_data``'s episodes held out for evaluation (model selection)."""
     torch_threads: int = 1
     """``torch.set_num_threads`` in the training process during ``train``. 1 on a 2-core
     machine with 2 env workers: measured NatureCNN update 43 ms/minibatch with 1 thread vs
@@ -132,6 +139,13 @@ class RunSettings:
             raise ValueError(f"env_kwargs: expected a mapping, got {type(self.env_kwargs)}")
         if not isinstance(self.policy_kwargs, dict):
             raise ValueError(f"policy_kwargs: expected a mapping, got {type(self.policy_kwargs)}")
+        if self.replay_data is not None:
+            if self.env_id != "StereoPose/TabletopDiscrete-v0":
+                raise ValueError(f"replay_data: replays StereoPose/TabletopDiscrete-v0 episodes, "
+                                 f"not {self.env_id!r}")  # fmt: skip
+            if not 0 < self.replay_held_out < 1:
+                raise ValueError(f"replay_held_out: expected a share in (0, 1), got "
+                                 f"{self.replay_held_out!r}")  # fmt: skip
         if not (isinstance(self.torch_threads, int) and self.torch_threads >= 1):
             raise ValueError(f"torch_threads: expected an int >= 1, got {self.torch_threads!r}")
 

@@ -24,8 +24,11 @@ import numpy as np
 
 from estimator.io import atomic_write, atomic_write_json
 
-POLICY_KINDS = ("ppo", "dqn", "scorer", "random", "heuristic")
-"""What a ``PolicySpec`` can build."""
+POLICY_KINDS = ("ppo", "ppo_discrete", "dqn", "scorer", "random", "heuristic")
+"""What a ``PolicySpec`` can build (``ppo_discrete``: PPO on ``TabletopDiscrete-v0``'s moves)."""
+
+LEARNED_KINDS = ("ppo", "ppo_discrete", "dqn", "scorer")
+"""The kinds that load a model file."""
 
 
 SAME_MOVE_M = 1e-7
@@ -196,7 +199,7 @@ def check_training_env(spec: PolicySpec, env_kwargs: Mapping[str, Any]) -> None:
     Raises:
         ValueError: listing the settings that differ, or saying that there is no record.
     """
-    if spec.kind not in ("ppo", "dqn", "scorer") or not spec.path:
+    if spec.kind not in LEARNED_KINDS or not spec.path:
         return
     trained, where = _recorded_env(spec)
     if spec.kind == "scorer":  # the scorer's file keeps str() of every value
@@ -224,16 +227,17 @@ def build_policy(spec: PolicySpec, env: Any) -> Any:
     base = env.unwrapped
     if spec.kind not in POLICY_KINDS:
         raise ValueError(f"spec.kind: expected one of {POLICY_KINDS}, got {spec.kind!r}")
-    if spec.kind in ("ppo", "dqn", "scorer") and not spec.path:
+    if spec.kind in LEARNED_KINDS and not spec.path:
         raise ValueError(f"spec.path: a {spec.kind} policy needs its model file")
     if spec.kind == "ppo":
         from stable_baselines3 import PPO
 
         return PPO.load(spec.path, device="cpu")
-    if spec.kind == "dqn":
+    if spec.kind in ("dqn", "ppo_discrete"):
         from agents.policies import DiscreteMovePolicy
 
-        return DiscreteMovePolicy.load_dqn(spec.path, base.max_baseline)
+        algo = "DQN" if spec.kind == "dqn" else "PPO"
+        return DiscreteMovePolicy.load(spec.path, base.max_baseline, algo)
     if spec.kind == "scorer":
         from agents.scorer import ScorerPolicy
 
@@ -412,6 +416,41 @@ def run_scoring(
         if bar is not None:
             bar.close()
     return [done[int(s)] for s in seeds]
+
+
+def load_scored(
+    cache: str | os.PathLike, env_kwargs: Mapping[str, Any] | None = None
+) -> tuple[list[EpisodeScores], dict[str, np.ndarray]]:
+    """The episodes of a ``run_scoring`` cache and the fixed moves scored in them.
+
+    Returns:
+        (the episodes, with their observations where the cache kept them; name -> (3,) the
+        displacement each fixed move asked for, metres).
+
+    Args:
+        cache: the JSON cache (observations read from ``<stem>.obs.npz`` beside it).
+        env_kwargs: when given, the settings the episodes must have been scored with (the
+            resolved ``gym.make`` settings and the model files' contents).
+
+    Raises:
+        ValueError: no such file, or it was scored with other settings than ``env_kwargs``.
+    """
+    if not Path(cache).is_file():
+        raise ValueError(f"cache: no file {cache}")
+    data = _read_json(cache)
+    meta = data.get("meta", {})
+    if env_kwargs is not None:
+        expected = {"env_kwargs": _jsonable(env_kwargs), "files": file_ids(env_kwargs, {})}
+        differ = [k for k, v in expected.items() if meta.get(k) != v]
+        if differ:
+            raise ValueError(
+                f"cache: {cache} was scored with other {' and '.join(differ)} than these env "
+                "settings (the env config or the estimator file changed): score it again"
+            )
+    obs = _read_observations(_obs_path(cache))
+    records = [r._replace(observation=obs.get(r.seed)) for r in records_from_json(data["episodes"])]
+    moves = {n: np.asarray(d, np.float64) for n, d in meta.get("moves", {}).items()}
+    return records, moves
 
 
 def _precision(env_kwargs: Mapping[str, Any]) -> str | None:

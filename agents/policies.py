@@ -467,19 +467,32 @@ class DiscreteMovePolicy:
         self.model, self.max_baseline, self.name = model, float(max_baseline), "discrete"
 
     @classmethod
-    def load_dqn(cls, path: str, max_baseline: float) -> DiscreteMovePolicy:
-        """An SB3 DQN zip trained on ``TabletopDiscrete-v0`` with its default candidates."""
-        from stable_baselines3 import DQN
+    def load(cls, path: str, max_baseline: float, algo: str = "DQN") -> DiscreteMovePolicy:
+        """An SB3 zip (``algo``: "DQN" or "PPO") trained on ``TabletopDiscrete-v0``'s actions.
 
-        model = DQN.load(path, device="cpu")
+        The model's ``Discrete(K)`` must match the env's default candidates (the live env's
+        or ``agents.replay.ReplayDiscreteEnv``'s, which are the same).
+        """
+        from stable_baselines3 import DQN, PPO
+
+        algos = {"DQN": DQN, "PPO": PPO}
+        if algo not in algos:
+            raise ValueError(f"algo: expected one of {sorted(algos)}, got {algo!r}")
+        model = algos[algo].load(path, device="cpu")
         policy = cls(model, max_baseline)
         n = getattr(model.action_space, "n", None)
         if n != len(policy.candidates_m):
             raise ValueError(
-                f"path: {path} has {n} actions, TabletopDiscrete-v0's default candidates are "
-                f"{len(policy.candidates_m)}; give DiscreteMovePolicy its candidates_m"
+                f"path: {path} has {n if n is not None else 'continuous'} actions, "
+                f"TabletopDiscrete-v0's default candidates are {len(policy.candidates_m)}; "
+                "give DiscreteMovePolicy its candidates_m"
             )
         return policy
+
+    @classmethod
+    def load_dqn(cls, path: str, max_baseline: float) -> DiscreteMovePolicy:
+        """``load(path, max_baseline, "DQN")``."""
+        return cls.load(path, max_baseline, "DQN")
 
     def predict(
         self, observation: Any, state: Any = None, episode_start: Any = None, deterministic=True

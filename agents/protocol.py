@@ -363,8 +363,9 @@ def format_markdown(result: ProtocolResult) -> str:
     lines.append(
         "95 % bootstrap intervals over episodes; paired over the same test episodes. The oracle "
         "picks among the fixed moves only: a continuous policy can exceed it (a share above "
-        "100 %). DQN's actions are the first 32 of them (no forward/back move). Choose "
-        "checkpoints and settings on the validation rows, never on test."
+        "100 %). DQN's and discrete PPO's actions are the first 32 of them (no forward/back "
+        "move), the scorer's all of them. Choose checkpoints and settings on the validation "
+        "rows, never on test."
     )
     if result.n_val < MIN_VAL_EPISODES or result.n_test < MIN_TEST_EPISODES:
         lines.append(

@@ -28,6 +28,7 @@ import torch
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import (
     DummyVecEnv,
     SubprocVecEnv,
@@ -45,7 +46,7 @@ from agents.config import (  # noqa: F401  (re-exported)
 )
 from agents.episode_scoring import TRAINING_RECORD, training_record
 from agents.make_env import make_vec_env
-from estimator.io import atomic_write, atomic_write_json, atomic_write_text
+from estimator.io import atomic_write, atomic_write_json, atomic_write_text, sha256_file
 
 CHECKPOINT_PREFIX = "ppo"
 """Checkpoint names of a PPO run (``ppo_<N>_steps.zip``); a DQN run's start ``dqn_``."""
@@ -165,6 +166,65 @@ class TrainResult(NamedTuple):
     steps_per_s: float
 
 
+REPLAY_INFO_KEYWORDS = ("is_success", "add_or_add_s", "travel_m")
+"""What Monitor logs per replayed episode (``agents.replay.ReplayDiscreteEnv``'s info)."""
+
+
+def replay_envs(
+    config: RunSettings,
+    env_kwargs: dict[str, Any],
+    run_dir: str | os.PathLike[str],
+    seed: int,
+    append: bool = False,
+) -> tuple[DummyVecEnv, DummyVecEnv]:
+    """(training, evaluation) vector envs replaying ``config.replay_data``'s episodes.
+
+    The episodes must have been scored with ``env_kwargs`` (checked); a seeded split
+    (``config.seed``) holds ``config.replay_held_out`` of them out for the evaluations, which
+    replay the first ``config.n_eval_episodes`` of those in order. The spaces and candidates
+    are the live ``TabletopDiscrete-v0``'s (built once here), so the model acts there as is.
+    ``seed`` seeds the training envs' draws (shifted by the steps done on a resume); the
+    envs are in-process (``DummyVecEnv``): a replayed step costs microseconds.
+    """
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+    from agents.episode_scoring import load_scored
+    from agents.replay import ReplayDiscreteEnv, split_records
+
+    records, moves = load_scored(config.replay_data, env_kwargs)
+    train_recs, held = split_records(records, config.replay_held_out, seed=config.seed)
+    if config.n_eval_episodes > len(held):
+        raise ValueError(f"n_eval_episodes: expected <= the {len(held)} held-out episodes of "
+                         f"{config.replay_data}, got {config.n_eval_episodes}")  # fmt: skip
+    live = gym.make(config.env_id, **env_kwargs)
+    try:
+        space = live.observation_space
+        candidates = np.asarray(live.unwrapped.candidate_displacements)
+    finally:
+        live.close()
+
+    def thunk(recs: list, folder: Path, rank: int, sequential: bool):
+        def make() -> gym.Env:
+            folder.mkdir(parents=True, exist_ok=True)
+            name = folder / str(rank)
+            override = not (append and Path(f"{name}.{Monitor.EXT}").exists())
+            env = ReplayDiscreteEnv(recs, moves, candidates, space, sequential=sequential)
+            env.action_space.seed(config.seed + rank)
+            return Monitor(env, filename=str(name), info_keywords=REPLAY_INFO_KEYWORDS,
+                           override_existing=override)  # fmt: skip
+
+        return make
+
+    run_dir = Path(run_dir)
+    env = DummyVecEnv([thunk(train_recs, run_dir / "monitor", r, False)
+                       for r in range(config.n_envs)])  # fmt: skip
+    env.seed(seed)
+    eval_env = DummyVecEnv([thunk(held, run_dir / "eval", 0, True)])
+    eval_env.seed(config.eval_seed)
+    return env, eval_env
+
+
 def train(
     config: RunSettings,
     run_dir: str | os.PathLike[str],
@@ -181,7 +241,8 @@ def train(
         resume: continue from the last checkpoint in ``run_dir/checkpoints`` (``load`` +
             set_env + ``reset_num_timesteps=False``) up to ``config.n_timesteps``; starts
             from scratch when there is none.
-        vec_cls: ``SubprocVecEnv`` (training) or ``DummyVecEnv`` (tests).
+        vec_cls: ``SubprocVecEnv`` (training) or ``DummyVecEnv`` (tests); a replayed run
+            (``config.replay_data``) is always in-process.
         progress_bar: SB3's tqdm/rich progress bar.
         verbose: SB3 verbosity.
 
@@ -213,25 +274,33 @@ def train(
     if ckpt is not None:
         model = algo.load(ckpt, device=config.device)
     done = model.num_timesteps if model is not None else 0
-    # Fresh training episodes after a resume: shift the env seeds by the steps already done.
-    env = make_vec_env(
-        config.n_envs,
-        env_id=config.env_id,
-        seed=config.seed + done,
-        vec_cls=vec_cls,
-        monitor_dir=run_dir / "monitor",
-        monitor_append=ckpt is not None,
-        **env_kwargs,
-    )
-    eval_env = make_vec_env(
-        1,
-        env_id=config.env_id,
-        seed=config.eval_seed,
-        vec_cls=DummyVecEnv,
-        monitor_dir=run_dir / "eval",
-        monitor_append=ckpt is not None,
-        **env_kwargs,
-    )
+    if config.replay_data is not None:
+        env, eval_env = replay_envs(
+            config, env_kwargs, run_dir, seed=config.seed + done, append=ckpt is not None
+        )
+        record["replay_data"] = {"path": config.replay_data,
+                                 "sha256": sha256_file(config.replay_data)}  # fmt: skip
+        atomic_write_json(run_dir / TRAINING_RECORD, record)
+    else:
+        # Fresh training episodes after a resume: shift the env seeds by the steps done.
+        env = make_vec_env(
+            config.n_envs,
+            env_id=config.env_id,
+            seed=config.seed + done,
+            vec_cls=vec_cls,
+            monitor_dir=run_dir / "monitor",
+            monitor_append=ckpt is not None,
+            **env_kwargs,
+        )
+        eval_env = make_vec_env(
+            1,
+            env_id=config.env_id,
+            seed=config.eval_seed,
+            vec_cls=DummyVecEnv,
+            monitor_dir=run_dir / "eval",
+            monitor_append=ckpt is not None,
+            **env_kwargs,
+        )
     try:
         if model is None:
             model = algo(

@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", default=None, help="'analytic' or a checkpoint (wins)")
     p.add_argument("--object", default=None, help="object name (wins over the config)")
     p.add_argument("--ppo", default=None, help="a PPO zip for Tabletop-v0")
+    p.add_argument("--ppo-discrete", default=None,
+                   help="a PPO zip for TabletopDiscrete-v0 (e.g. trained on replayed episodes)")
     p.add_argument("--dqn", default=None, help="a DQN zip for TabletopDiscrete-v0")
     p.add_argument("--scorer", default=None, help="a candidate scorer (scripts/train_scorer.py)")
     p.add_argument("--val-episodes", type=int, default=200)
@@ -70,10 +72,12 @@ def main(argv: list[str] | None = None) -> None:
     env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
     moves = env_fixed_moves(env_kwargs)  # builds the env once: bad settings fail here
     specs = {"random": PolicySpec("random"), "heuristic": PolicySpec("heuristic")}
-    for name, path in (("ppo", args.ppo), ("dqn", args.dqn), ("scorer", args.scorer)):
+    learned = (("ppo", args.ppo), ("ppo_discrete", args.ppo_discrete), ("dqn", args.dqn),
+               ("scorer", args.scorer))  # fmt: skip
+    for name, path in learned:
         if path is not None:
             if not Path(path).exists():
-                p.error(f"--{name}: no file {path}")
+                p.error(f"--{name.replace('_', '-')}: no file {path}")
             specs[name] = PolicySpec(name, path)
     for spec in specs.values():  # before an hour of fixed moves, not after
         try:
