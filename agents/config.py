@@ -61,6 +61,19 @@ def learning_rate_schedule(learning_rate: float | str) -> float | Callable[[floa
     return value
 
 
+def _import_class(path: str) -> type:
+    """The class a dotted path names (``policy_kwargs.features_extractor_class``)."""
+    import importlib
+
+    module, _, name = path.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError):
+        raise ValueError(
+            f"policy_kwargs.features_extractor_class: expected 'package.module.Class', got {path!r}"
+        ) from None
+
+
 @dataclass(frozen=True)
 class RunSettings:
     """What every agent run has: env, budget, seeds, evaluation, checkpoints, threads."""
@@ -139,6 +152,8 @@ class RunSettings:
             raise ValueError(f"env_kwargs: expected a mapping, got {type(self.env_kwargs)}")
         if not isinstance(self.policy_kwargs, dict):
             raise ValueError(f"policy_kwargs: expected a mapping, got {type(self.policy_kwargs)}")
+        if isinstance(self.policy_kwargs.get("features_extractor_class"), str):
+            _import_class(self.policy_kwargs["features_extractor_class"])  # fails here, not later
         if self.replay_data is not None:
             if self.env_id != "StereoPose/TabletopDiscrete-v0":
                 raise ValueError(f"replay_data: replays StereoPose/TabletopDiscrete-v0 episodes, "
@@ -158,6 +173,9 @@ class RunSettings:
         kwargs = {name: getattr(self, name) for name in self.SB3_KEYS}
         kwargs["learning_rate"] = learning_rate_schedule(kwargs["learning_rate"])
         kwargs["policy_kwargs"] = dict(self.policy_kwargs)
+        extractor = kwargs["policy_kwargs"].get("features_extractor_class")
+        if isinstance(extractor, str):  # "package.module.Class", as YAML gives it
+            kwargs["policy_kwargs"]["features_extractor_class"] = _import_class(extractor)
         kwargs["seed"], kwargs["device"] = self.seed, self.device
         return kwargs
 

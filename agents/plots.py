@@ -7,6 +7,7 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -197,4 +198,39 @@ def plot_add_vs_displacement(
     ax.set_yscale("log")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    return _save(fig, out_png)
+
+
+def plot_success_vs_travel(
+    rows: Sequence[Any],
+    fixed: Mapping[str, tuple[float, float]],
+    out_png: str | os.PathLike[str],
+    title: str = "success vs travel (test episodes)",
+) -> Path:
+    """The travel/success trade-off of every policy, over the fixed moves' cloud.
+
+    Args:
+        rows: ``agents.protocol.PolicyRow``s (success and travel with 95 % intervals).
+        fixed: fixed move name -> (mean travel m, success rate) on the same episodes.
+        out_png: output PNG path.
+        title: the axes' title.
+
+    Returns:
+        The PNG path.
+    """
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if fixed:
+        t, s = np.array(list(fixed.values()), np.float64).T
+        ax.scatter(t, 100 * s, s=14, color="0.7", label="fixed moves", zorder=1)
+    for i, r in enumerate(rows):
+        x, y = r.travel_m, r.success
+        ax.errorbar(
+            x.value, 100 * y.value,
+            xerr=[[x.value - x.low], [x.high - x.value]],
+            yerr=[[100 * (y.value - y.low)], [100 * (y.high - y.value)]],
+            fmt="o", ms=6, capsize=3, color=f"C{i % 10}", label=r.name, zorder=2,
+        )  # fmt: skip
+    ax.set(xlabel="mean travel per episode (m)", ylabel="success (%), ADD(-S) < 0.1 d", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
     return _save(fig, out_png)

@@ -17,7 +17,10 @@ StereoPose/TabletopDiscrete-v0:
   seed: 0
   policy: MultiInputPolicy
   policy_kwargs:
-    features_extractor_kwargs: {cnn_output_dim: 64}   # as configs/ppo_replay.yaml
+    # the estimated centre only (depth, image position): a NatureCNN on the crops learns the
+    # 1200 training episodes, not scenes (agents.features, README)
+    features_extractor_class: agents.features.CentreFeatures
+    features_extractor_kwargs: {image_features: 0}
   learning_rate: 1.0e-4
   buffer_size: 50000            # ~2.5 GB at two 64x64x3 crops per obs and next obs
   learning_starts: 2000

@@ -15,7 +15,8 @@
 
 Each group of episodes is cached in ``--out`` (``{val,test}-moves.json``,
 ``{val,test}-<policy>.json``, rewritten atomically every few episodes): a killed run resumes, and a
-policy added later costs only its own episodes. Writes ``protocol.json`` and ``protocol.md``.
+policy added later costs only its own episodes. Writes ``protocol.json``, ``protocol.md`` and
+the success-vs-travel trade-off of every policy over the fixed moves (``--figure``).
 """
 
 from __future__ import annotations
@@ -26,12 +27,14 @@ from pathlib import Path
 
 from agents.episode_scoring import EpisodeScores, PolicySpec, check_training_env, run_scoring
 from agents.make_env import load_env_kwargs
+from agents.plots import plot_success_vs_travel
 from agents.protocol import (
     env_fixed_moves,
     format_markdown,
     move_headroom,
     split_seeds,
     summarise,
+    table,
 )
 from estimator.io import atomic_write_json, atomic_write_text
 
@@ -56,8 +59,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", default=None, help="'analytic' or a checkpoint (wins)")
     p.add_argument("--object", default=None, help="object name (wins over the config)")
     p.add_argument("--ppo", default=None, help="a PPO zip for Tabletop-v0")
-    p.add_argument("--ppo-discrete", default=None,
-                   help="a PPO zip for TabletopDiscrete-v0 (e.g. trained on replayed episodes)")
+    p.add_argument(
+        "--ppo-discrete",
+        default=None,
+        help="a PPO zip for TabletopDiscrete-v0 (e.g. trained on replayed episodes)",
+    )
     p.add_argument("--dqn", default=None, help="a DQN zip for TabletopDiscrete-v0")
     p.add_argument("--scorer", default=None, help="a candidate scorer (scripts/train_scorer.py)")
     p.add_argument("--val-episodes", type=int, default=200)
@@ -65,6 +71,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--n-boot", type=int, default=2000)
     p.add_argument("--out", default="results/agent-protocol")
+    p.add_argument(
+        "--figure",
+        default=None,
+        help="the success-vs-travel PNG (default: <out>/success_vs_travel.png)",
+    )
     p.add_argument("--headroom-only", action="store_true",
                    help="score the fixed moves on the validation episodes only and print how "
                         "much the choice of move matters there (no policy, no test)")  # fmt: skip
@@ -137,7 +148,13 @@ def main(argv: list[str] | None = None) -> None:
             "elapsed_s": elapsed,
         },
     )
-    print(f"{elapsed:.0f} s -> {out / 'protocol.md'}")
+    travel, success = table(test, "travel_m", list(moves)), table(test, "success", list(moves))
+    fixed = {
+        n: (float(travel[:, j].mean()), float(success[:, j].mean())) for j, n in enumerate(moves)
+    }
+    png = plot_success_vs_travel(result.rows, fixed, args.figure or out / "success_vs_travel.png",
+                                 title=f"success vs travel, {len(test)} test episodes")  # fmt: skip
+    print(f"{elapsed:.0f} s -> {out / 'protocol.md'}, {png}")
 
 
 if __name__ == "__main__":

@@ -304,3 +304,21 @@ def test_fit_scorer_rejects_bad_input():
         CandidateScorer(3, 2, obs_size=20)
     with pytest.raises(ValueError, match="epochs"):
         fit_scorer(ref, np.zeros((10, 2)), np.zeros((10, 3)), epochs=0)
+
+
+def test_protocol_script_writes_its_table_and_trade_off_figure(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("agent_protocol", "scripts/agent_protocol.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    out = tmp_path / "protocol"
+    script.main(["--estimator", "analytic", "--val-episodes", "2", "--test-episodes", "2",
+                 "--out", str(out), "--n-boot", "50"])  # fmt: skip
+    text = (out / "protocol.md").read_text()
+    assert "smoke run, not a result" in text and "| random |" in text and "| heuristic |" in text
+    assert json.loads((out / "protocol.json").read_text())["test_seeds"] == [
+        TEST_SEED_OFFSET,
+        TEST_SEED_OFFSET + 1,
+    ]
+    assert (out / "success_vs_travel.png").stat().st_size > 10_000

@@ -120,3 +120,35 @@ def test_ppo_trains_on_replayed_episodes_and_acts_in_the_live_env(scored, tmp_pa
         bad = {**doc["StereoPose/TabletopDiscrete-v0"], "n_eval_episodes": 5}
         train(config_from_dict({"StereoPose/TabletopDiscrete-v0": bad}), tmp_path / "bad",
               vec_cls=DummyVecEnv, progress_bar=False)  # fmt: skip
+
+
+def test_centre_features_read_the_centre_and_optionally_the_crop(scored):
+    import torch
+
+    from agents.features import CentreFeatures
+
+    _, records = scored
+    env = ReplayDiscreteEnv(records, MOVES, CANDIDATES)
+    space = env.observation_space
+    obs = {k: torch.as_tensor(np.stack([r.observation[k] for r in records])).float()
+           for k in ("ref", "query", "state")}  # fmt: skip
+    obs["ref"] = obs["ref"] / 255.0
+    centre_only = CentreFeatures(space)
+    assert centre_only(obs).shape == (3, 32)
+    moved = {**obs, "ref": torch.rand_like(obs["ref"])}
+    torch.testing.assert_close(centre_only(moved), centre_only(obs))  # the crop is not read
+    with_crop = CentreFeatures(space, image_features=8)
+    assert with_crop(obs).shape == (3, 40)
+    assert not torch.allclose(with_crop(moved), with_crop(obs))
+    channel_first = {**obs, "ref": obs["ref"].permute(0, 3, 1, 2)}
+    torch.testing.assert_close(with_crop(channel_first), with_crop(obs))
+    with pytest.raises(ValueError, match="image_features"):
+        CentreFeatures(space, image_features=-1)
+    cfg = {"StereoPose/TabletopDiscrete-v0": {"algo": "PPO", "policy_kwargs": {
+        "features_extractor_class": "agents.features.CentreFeatures"}}}  # fmt: skip
+    assert config_from_dict(cfg).algo_kwargs()["policy_kwargs"]["features_extractor_class"] is (
+        CentreFeatures
+    )
+    cfg["StereoPose/TabletopDiscrete-v0"]["policy_kwargs"]["features_extractor_class"] = "no.Such"
+    with pytest.raises(ValueError, match="features_extractor_class"):
+        config_from_dict(cfg)
