@@ -13,6 +13,8 @@
 # RL Zoo style for a contextual bandit: large rollouts and minibatches (one noisy reward per
 # episode), a linearly decaying learning rate, an entropy bonus against an early collapse onto
 # one move; the model kept is the best on the 300 held-out training episodes (replay_held_out).
+# Also tried (README): lr 1e-3 constant, no entropy bonus, 10 epochs; rollouts of 4096 in
+# minibatches of 1024; none does better on the held-out episodes.
 StereoPose/TabletopDiscrete-v0:
   algo: PPO
   env_config: configs/agent_occluded.yaml
@@ -21,13 +23,15 @@ StereoPose/TabletopDiscrete-v0:
   replay_data: results/scorer-data/mug-occluded.json
   replay_held_out: 0.2          # 300 of the 1500 episodes: evaluation and the model kept
   n_envs: 8                     # in-process replay envs (a step costs microseconds)
-  n_timesteps: 150000           # 125 visits of each of the 1200 training episodes
+  n_timesteps: 500000           # the README's run was stopped at 311k: flat since 100k
   seed: 0
-  policy: MultiInputPolicy      # NatureCNN on the 64x64 "ref"/"query" crops + MLP on "state"
+  policy: MultiInputPolicy
   policy_kwargs:
-    # 64 features per crop, not SB3's 256: with 2 x 256 the 17-d state (the estimated centre,
-    # whose depth decides the best move most: README) is lost among the image features
-    features_extractor_kwargs: {cnn_output_dim: 64}
+    # the estimated centre only (depth, image position; agents.features): with SB3's NatureCNN
+    # on the crops the value head fits the training episodes (explained variance 0.89) and the
+    # held-out reward stays at the best single move's; with 8 crop features the same (README)
+    features_extractor_class: agents.features.CentreFeatures
+    features_extractor_kwargs: {image_features: 0}
   learning_rate: lin_3e-4
   n_steps: 128                  # per env: rollouts of 1024 one-step episodes
   batch_size: 256
@@ -35,11 +39,11 @@ StereoPose/TabletopDiscrete-v0:
   gamma: 0.99                   # no effect (one-step episodes)
   gae_lambda: 0.95
   clip_range: 0.2
-  ent_coef: 0.01
+  ent_coef: 0.003
   vf_coef: 0.5
   max_grad_norm: 0.5
-  eval_freq: 8192
+  eval_freq: 16384
   n_eval_episodes: 300
-  checkpoint_freq: 16384
+  checkpoint_freq: 65536
   device: cpu
   torch_threads: 1
