@@ -134,7 +134,8 @@ class RunSettings:
                 raise ValueError(f"{name}: expected a positive int, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected an int >= 0, got {self.seed!r}")
-        if self.seed + self.n_timesteps + self.n_envs > TRAIN_SEED_LIMIT:
+        live = self.replay_data is None  # replayed episodes carry their own (training) seeds
+        if live and self.seed + self.n_timesteps + self.n_envs > TRAIN_SEED_LIMIT:
             raise ValueError(
                 f"seed: the training envs' seeds (seed + steps done + rank, up to "
                 f"{self.seed + self.n_timesteps + self.n_envs}) must stay below "

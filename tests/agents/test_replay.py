@@ -116,6 +116,11 @@ def test_ppo_trains_on_replayed_episodes_and_acts_in_the_live_env(scored, tmp_pa
         live.close()
     with pytest.raises(ValueError, match="replay_data"):
         config_from_dict({"StereoPose/Tabletop-v0": {"replay_data": str(cache)}})
+    # replayed episodes keep their recorded training seeds: a long budget draws no new ones
+    long_run = {"replay_data": str(cache), "n_timesteps": 2_000_000}
+    assert config_from_dict({"StereoPose/TabletopDiscrete-v0": long_run}).n_timesteps == 2_000_000
+    with pytest.raises(ValueError, match="seed"):
+        config_from_dict({"StereoPose/TabletopDiscrete-v0": {"n_timesteps": 2_000_000}})
     with pytest.raises(ValueError, match="n_eval_episodes"):
         bad = {**doc["StereoPose/TabletopDiscrete-v0"], "n_eval_episodes": 5}
         train(config_from_dict({"StereoPose/TabletopDiscrete-v0": bad}), tmp_path / "bad",
