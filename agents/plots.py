@@ -209,6 +209,9 @@ def plot_success_vs_travel(
 ) -> Path:
     """The travel/success trade-off of every policy, over the fixed moves' cloud.
 
+    Each policy has its own marker shape and size, so one that coincides with a fixed move
+    (a policy that always plays it) stays visible.
+
     Args:
         rows: ``agents.protocol.PolicyRow``s (success and travel with 95 % intervals).
         fixed: fixed move name -> (mean travel m, success rate) on the same episodes.
@@ -228,7 +231,8 @@ def plot_success_vs_travel(
             x.value, 100 * y.value,
             xerr=[[x.value - x.low], [x.high - x.value]],
             yerr=[[100 * (y.value - y.low)], [100 * (y.high - y.value)]],
-            fmt="o", ms=6, capsize=3, color=f"C{i % 10}", label=r.name, zorder=2,
+            fmt="osD^vPX*"[i % 8], ms=9 - (i % 8) * 0.5, capsize=3, color=f"C{i % 10}",
+            mfc="none" if i % 2 else f"C{i % 10}", label=r.name, zorder=2,
         )  # fmt: skip
     ax.set(xlabel="mean travel per episode (m)", ylabel="success (%), ADD(-S) < 0.1 d", title=title)
     ax.grid(alpha=0.3)
