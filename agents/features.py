@@ -37,10 +37,20 @@ class CentreFeatures(BaseFeaturesExtractor):
             or SB3's channel-first).
         image_features: features from the ``ref`` crop (0: the centre only).
         hidden: width of the MLP on the centre.
+        centre_mean: (3,) subtracted from (z, u, v) before the MLP (the observation
+            normalisation VecNormalize would do, fixed: e.g. the middle of the env's ranges).
+        centre_scale: (3,) and the result divided by this, so each input spans about [-1, 1]
+            (with the defaults the raw values go in: z in metres varies by ~0.1 of the tanh
+            layer's range and PPO's policy learned no dependence on it, README).
     """
 
     def __init__(
-        self, observation_space: gym.spaces.Dict, image_features: int = 0, hidden: int = 32
+        self,
+        observation_space: gym.spaces.Dict,
+        image_features: int = 0,
+        hidden: int = 32,
+        centre_mean: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        centre_scale: tuple[float, float, float] = (1.0, 1.0, 1.0),
     ) -> None:
         if "state" not in observation_space.spaces or "ref" not in observation_space.spaces:
             raise ValueError(f"observation_space: expected 'ref' and 'state' keys, got "
@@ -48,7 +58,15 @@ class CentreFeatures(BaseFeaturesExtractor):
         if image_features < 0 or hidden < 1:
             raise ValueError(f"image_features, hidden: expected >= 0 and >= 1, got "
                              f"{image_features}, {hidden}")  # fmt: skip
+        mean = torch.as_tensor(centre_mean, dtype=torch.float32)
+        scale = torch.as_tensor(centre_scale, dtype=torch.float32)
+        if mean.shape != (3,) or scale.shape != (3,) or not bool((scale > 0).all()):
+            raise ValueError(f"centre_mean, centre_scale: expected 3 values each, scales > 0, "
+                             f"got {centre_mean!r}, {centre_scale!r}")  # fmt: skip
         super().__init__(observation_space, features_dim=hidden + image_features)
+        # not in the state dict: they come from the kwargs, which SB3 saves with the model
+        self.register_buffer("centre_mean", mean, persistent=False)
+        self.register_buffer("centre_scale", scale, persistent=False)
         self.centre = nn.Sequential(nn.Linear(3, hidden), nn.Tanh())
         self.image = None
         if image_features:
@@ -63,7 +81,8 @@ class CentreFeatures(BaseFeaturesExtractor):
         """(B, hidden + image_features) features of a batch of observations."""
         c = observations["state"][:, -3:]  # (B, 3) centre, reference camera frame, metres
         z = c[:, 2:3].clamp_min(1e-3)
-        feats = [self.centre(torch.cat([z, c[:, 0:1] / z, c[:, 1:2] / z], 1))]
+        zuv = torch.cat([z, c[:, 0:1] / z, c[:, 1:2] / z], 1)
+        feats = [self.centre((zuv - self.centre_mean) / self.centre_scale)]
         if self.image is not None:
             ref = observations["ref"]  # SB3 has scaled it to [0, 1] (normalize_images)
             if ref.shape[-1] == 3:  # channel-last (not transposed by SB3)

@@ -23,7 +23,7 @@ StereoPose/TabletopDiscrete-v0:
   replay_data: results/scorer-data/mug-occluded.json
   replay_held_out: 0.2          # 300 of the 1500 episodes: evaluation and the model kept
   n_envs: 8                     # in-process replay envs (a step costs microseconds)
-  n_timesteps: 500000           # the README's run was stopped at 311k: flat since 100k
+  n_timesteps: 300000
   seed: 0
   policy: MultiInputPolicy
   policy_kwargs:
@@ -31,7 +31,9 @@ StereoPose/TabletopDiscrete-v0:
     # on the crops the value head fits the training episodes (explained variance 0.89) and the
     # held-out reward stays at the best single move's; with 8 crop features the same (README)
     features_extractor_class: agents.features.CentreFeatures
-    features_extractor_kwargs: {image_features: 0}
+    # (z, u, v) scaled to about [-1, 1] from configs/agent_occluded.yaml's ranges (depth
+    # 0.3-1.3 m; the central 80 % of the image); raw, PPO's policy ignored them (README)
+    features_extractor_kwargs: {image_features: 0, centre_mean: [0.8, 0.0, 0.0], centre_scale: [0.5, 0.45, 0.35]}
   learning_rate: lin_3e-4
   n_steps: 128                  # per env: rollouts of 1024 one-step episodes
   batch_size: 256

@@ -149,6 +149,19 @@ def test_centre_features_read_the_centre_and_optionally_the_crop(scored):
     torch.testing.assert_close(with_crop(channel_first), with_crop(obs))
     with pytest.raises(ValueError, match="image_features"):
         CentreFeatures(space, image_features=-1)
+    # the inputs are (z, u, v) of the centre, normalised by centre_mean / centre_scale
+    c = obs["state"][:, -3:]
+    zuv = torch.stack([c[:, 2], c[:, 0] / c[:, 2], c[:, 1] / c[:, 2]], 1)
+    torch.testing.assert_close(centre_only(obs), centre_only.centre(zuv))
+    scaled = CentreFeatures(space, centre_mean=(0.8, 0.0, 0.0), centre_scale=(0.5, 0.45, 0.35))
+    scaled.centre.load_state_dict(centre_only.centre.state_dict())
+    expected = centre_only.centre(
+        (zuv - torch.tensor([0.8, 0, 0])) / torch.tensor([0.5, 0.45, 0.35])
+    )
+    torch.testing.assert_close(scaled(obs), expected)
+    assert "centre_mean" not in scaled.state_dict()  # models saved without them still load
+    with pytest.raises(ValueError, match="centre_scale"):
+        CentreFeatures(space, centre_scale=(1.0, 0.0, 1.0))
     cfg = {"StereoPose/TabletopDiscrete-v0": {"algo": "PPO", "policy_kwargs": {
         "features_extractor_class": "agents.features.CentreFeatures"}}}  # fmt: skip
     assert config_from_dict(cfg).algo_kwargs()["policy_kwargs"]["features_extractor_class"] is (
