@@ -1,17 +1,18 @@
-"""A features extractor for the one-step agents that does not memorise its training episodes.
+"""A features extractor for the one-step agents: the estimated centre, scaled.
 
 SB3's ``CombinedExtractor`` puts a NatureCNN on each 64x64 crop (``ref`` and ``query``; at the
 reset of a one-step episode they are the same view) and concatenates the 17-d ``state``. On
-the 1200 replayed training episodes (``agents.replay``) PPO with it reaches a training reward
-near the per-episode oracle while its held-out reward stays at the best single move's: the
-image features identify each episode and the policy learns episodes, not scenes (README,
-issue 17). ``CentreFeatures`` keeps what generalises: the estimated object centre's depth and
-image position (``state``'s last 3 entries, the reference camera frame), and optionally a
+the 1200 replayed training episodes (``agents.replay``) PPO's value head with it explains 0.89
+of the training rewards' variance (the image features identify the episodes) while its
+held-out reward stays at the best single move's (README, issue 17). ``CentreFeatures`` keeps
+what generalises: the estimated object centre's depth and image position (``state``'s last 3
+entries, the reference camera frame), scaled to about [-1, 1] (``centre_mean``,
+``centre_scale``: unscaled, PPO's policy learned no dependence on them), and optionally a
 small, strided CNN on a downsampled ``ref`` crop with few outputs (where the occluders are).
 
 Use it with ``policy_kwargs: {features_extractor_class: agents.features.CentreFeatures,
-features_extractor_kwargs: {image_features: 0}}`` (the YAML gives the class by its path,
-``agents.config`` resolves it).
+features_extractor_kwargs: {image_features: 0, centre_mean: [...], centre_scale: [...]}}``
+(the YAML gives the class by its path, ``agents.config`` resolves it).
 """
 
 from __future__ import annotations
