@@ -222,7 +222,8 @@ def check_training_env(spec: PolicySpec, env_kwargs: Mapping[str, Any]) -> None:
 
 def build_policy(spec: PolicySpec, env: Any) -> Any:
     """The policy a spec names, for ``env`` (a built ``StereoPose/Tabletop-v0``)."""
-    from agents.policies import HeuristicPolicy, RandomPolicy
+    from agents.heuristic import HeuristicPolicy
+    from agents.policies import RandomPolicy
 
     base = env.unwrapped
     if spec.kind not in POLICY_KINDS:

@@ -29,10 +29,10 @@ from agents.evaluate import (
     to_json_dict,
     write_json,
 )
+from agents.heuristic import HeuristicPolicy
 from agents.make_env import make_env
 from agents.plots import plot_add_vs_displacement, plot_displacements, plot_learning_curve
 from agents.policies import (
-    HeuristicPolicy,
     OraclePolicy,
     RandomPolicy,
     discrete_candidates,

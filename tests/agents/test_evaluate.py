@@ -17,8 +17,9 @@ from agents.evaluate import (
     to_json_dict,
     write_json,
 )
+from agents.heuristic import HeuristicPolicy
 from agents.plots import plot_displacements, plot_learning_curve, read_monitor_csvs
-from agents.policies import FixedPolicy, HeuristicPolicy, OraclePolicy, RandomPolicy
+from agents.policies import FixedPolicy, OraclePolicy, RandomPolicy
 
 CANDS = np.array([[0.05, 0.0, 0.0], [-0.1, 0.0, 0.0], [0.0, -0.2, 0.0], [0.3, 0.0, 0.0]])
 

@@ -3,9 +3,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.heuristic import HeuristicPolicy
 from agents.policies import (
     FixedPolicy,
-    HeuristicPolicy,
     OraclePolicy,
     RandomPolicy,
     fixed_policies,
