@@ -261,6 +261,11 @@ def train(
     # what check_training_env compares a scored policy's episodes with: the resolved settings
     # and the estimator file's hash (the env_config file could change after training)
     record = training_record(env_kwargs)
+    if config.replay_data is not None:  # the replayed episodes are the training episodes
+        if not Path(config.replay_data).is_file():
+            raise ValueError(f"replay_data: no file {config.replay_data}")
+        record["replay_data"] = {"path": config.replay_data,
+                                 "sha256": sha256_file(config.replay_data)}  # fmt: skip
     if resume and (run_dir / TRAINING_RECORD).exists():
         if json.loads((run_dir / TRAINING_RECORD).read_text()) != record:
             raise ValueError(
@@ -278,9 +283,6 @@ def train(
         env, eval_env = replay_envs(
             config, env_kwargs, run_dir, seed=config.seed + done, append=ckpt is not None
         )
-        record["replay_data"] = {"path": config.replay_data,
-                                 "sha256": sha256_file(config.replay_data)}  # fmt: skip
-        atomic_write_json(run_dir / TRAINING_RECORD, record)
     else:
         # Fresh training episodes after a resume: shift the env seeds by the steps done.
         env = make_vec_env(

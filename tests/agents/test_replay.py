@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -13,7 +15,8 @@ import envs  # noqa: F401  (registers the ids)
 from agents.config import config_from_dict
 from agents.episode_scoring import EpisodeScores, load_scored, run_scoring
 from agents.policies import DiscreteMovePolicy
-from agents.replay import ReplayDiscreteEnv, candidate_names, candidate_table, split_records
+from agents.protocol import table
+from agents.replay import ReplayDiscreteEnv, candidate_names, split_records
 from agents.train import train
 from envs.variants import discrete_displacements
 
@@ -56,11 +59,11 @@ def test_replay_env_checks_its_input_and_passes_gymnasiums_checker(scored):
     _, records = scored
     env = ReplayDiscreteEnv(records, MOVES, CANDIDATES)
     check_env(env, skip_render_check=True)
-    table = env.reward_table()
-    assert table.shape == (3, 32)
+    rewards = env.reward_table()
+    assert rewards.shape == (3, 32)
     names = candidate_names(MOVES, CANDIDATES)
     assert names[:2] == ["c31", "c30"]
-    np.testing.assert_array_equal(table, candidate_table(records, names))
+    np.testing.assert_array_equal(rewards, table(records, "reward", names))
     seeds = [env.reset(seed=5)[1]["seed"]] + [env.reset()[1]["seed"] for _ in range(30)]
     assert set(seeds) == {11, 12, 13}  # random episodes, all of them drawn
     with pytest.raises(ValueError, match="action"):
@@ -105,6 +108,9 @@ def test_ppo_trains_on_replayed_episodes_and_acts_in_the_live_env(scored, tmp_pa
     result = train(cfg, tmp_path / "run", vec_cls=DummyVecEnv, progress_bar=False)
     assert result.num_timesteps == 32
     assert (tmp_path / "run" / "eval" / "evaluations.npz").exists()
+    longer = dataclasses.replace(cfg, n_timesteps=48)  # resumes: same record, replay data included
+    resumed = train(longer, tmp_path / "run", resume=True, vec_cls=DummyVecEnv, progress_bar=False)
+    assert (resumed.num_timesteps, resumed.new_timesteps) == (48, 16)
     policy = DiscreteMovePolicy.load(str(result.model_path), max_baseline=0.3, algo="PPO")
     live = gym.make("StereoPose/Tabletop-v0", **KW)
     try:
