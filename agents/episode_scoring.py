@@ -424,14 +424,14 @@ def load_scored(
 ) -> tuple[list[EpisodeScores], dict[str, np.ndarray]]:
     """The episodes of a ``run_scoring`` cache and the fixed moves scored in them.
 
-    Returns:
-        (the episodes, with their observations where the cache kept them; name -> (3,) the
-        displacement each fixed move asked for, metres).
-
     Args:
         cache: the JSON cache (observations read from ``<stem>.obs.npz`` beside it).
         env_kwargs: when given, the settings the episodes must have been scored with (the
             resolved ``gym.make`` settings and the model files' contents).
+
+    Returns:
+        (the episodes, with their observations where the cache kept them; name -> (3,) the
+        displacement each fixed move asked for, metres).
 
     Raises:
         ValueError: no such file, or it was scored with other settings than ``env_kwargs``.

@@ -2,7 +2,7 @@
 
 An episode of ``StereoPose/TabletopDiscrete-v0`` is one reset (seed -> observation) and one
 move among K fixed candidates, and the env is deterministic given the seed (the render and the
-estimator in the loop: ``tests/test_replay.py`` checks the recorded rewards against the live
+estimator in the loop: ``tests/agents/test_replay.py`` checks the recorded rewards against the live
 env). ``agents.episode_scoring`` already scores every candidate of every training episode for
 the candidate scorer (``scripts/train_scorer.py``), with each reset observation. Replaying
 those records is therefore the live env restricted to those seeds, at no render or estimator
@@ -27,8 +27,9 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.episode_scoring import EpisodeScores
+from agents.protocol import table
 
-__all__ = ["ReplayDiscreteEnv", "candidate_names", "candidate_table", "split_records"]
+__all__ = ["ReplayDiscreteEnv", "candidate_names", "split_records"]
 
 MATCH_M = 1e-6
 """A recorded move is candidate k when every component is within this (metres)."""
@@ -44,7 +45,7 @@ def candidate_names(moves: Mapping[str, Any], candidates_m: np.ndarray) -> list[
         candidates_m: (K, 3) the discrete env's displacements, metres (reference frame).
 
     Returns:
-        K names.
+        K names (column k of ``agents.protocol.table(records, key, names)`` is candidate k).
 
     Raises:
         ValueError: a candidate was not among the scored moves.
@@ -63,16 +64,6 @@ def candidate_names(moves: Mapping[str, Any], candidates_m: np.ndarray) -> list[
             "(agents.protocol.fixed_moves)"
         )
     return [names[int(np.argmax(m))] for m in match]
-
-
-def candidate_table(
-    records: Sequence[EpisodeScores], names: Sequence[str], key: str = "reward"
-) -> np.ndarray:
-    """(E, K): ``key`` ("reward", "add", "success", "travel_m") of each episode's moves.
-
-    Column k is the move named ``names[k]`` (``candidate_names``).
-    """
-    return np.array([[float(r.moves[n][key]) for n in names] for r in records], np.float64)
 
 
 def split_records(
@@ -137,7 +128,7 @@ class ReplayDiscreteEnv(gym.Env):
         self._seeds = [int(r.seed) for r in records]
         names = candidate_names(moves, candidates_m)
         self._tables = {
-            k: candidate_table(records, names, k) for k in ("reward", "add", "success", "travel_m")
+            k: table(records, k, names) for k in ("reward", "add", "success", "travel_m")
         }  # each (E, K)
         self.candidate_displacements = np.asarray(candidates_m, np.float64)
         self.action_space = spaces.Discrete(len(self.candidate_displacements))
