@@ -114,6 +114,54 @@ def map_intrinsics(
     return K2
 
 
+def _project_cells(
+    K: Tensor, image_size: tuple[int, int], T_cam_ref: Tensor, cells_ref: Tensor, z_min: float
+) -> tuple[Tensor, Tensor]:
+    """Cells in a camera, and which of them fall inside its image.
+
+    Returns:
+        points_safe: (B, P, 3) cell centres in the camera, those behind it replaced by a
+            harmless dummy point (neither the forward nor the backward ever divides by a tiny
+            depth); inside: (B, P) bool, in front (``z > z_min``) and inside the image extent
+            (the outer edges of its edge pixels).
+    """
+    B = cells_ref.shape[0]
+    img_w, img_h = image_size
+    points_cam = transform_points(T_cam_ref, cells_ref.reshape(B, -1, 3))  # (B, P, 3)
+    in_front = points_cam[..., 2] > z_min  # (B, P)
+    dummy = points_cam.new_tensor([0.0, 0.0, 1.0])
+    points_safe = torch.where(in_front[..., None], points_cam, dummy)  # (B, P, 3)
+    uv_img, _ = project(points_safe, K)  # (B, P, 2), image pixels
+    u_img, v_img = uv_img[..., 0], uv_img[..., 1]
+    inside = in_front & (u_img >= -0.5) & (u_img <= img_w - 0.5)
+    return points_safe, inside & (v_img >= -0.5) & (v_img <= img_h - 0.5)
+
+
+def view_coverage(
+    K: Tensor,
+    image_size: tuple[int, int],
+    T_cam_ref: Tensor,
+    cells_ref: Tensor,
+    z_min: float = 1e-3,
+) -> Tensor:
+    """Which cells a view sees: in front of its camera and inside its image.
+
+    Args:
+        K: (B, 3, 3) intrinsics of the image of size ``image_size``.
+        image_size: (W, H) of that image, pixels.
+        T_cam_ref: (B, 4, 4) reference-camera to this-camera transform.
+        cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres.
+        z_min: cells with depth ``z <= z_min`` (metres) count as behind the camera.
+
+    Returns:
+        (B, 1, D, H, W) bool, the cells :func:`sample_view` samples (the others get its
+        ``fill_value``).
+    """
+    _check_cells(cells_ref)
+    B, D, H, W, _ = cells_ref.shape
+    return _project_cells(K, image_size, T_cam_ref, cells_ref, z_min)[1].view(B, 1, D, H, W)
+
+
 def sample_view(
     feature_maps: list[Tensor],
     K: Tensor,
@@ -160,7 +208,6 @@ def sample_view(
         raise ValueError(f"image_size: expected (W, H) positive, got {image_size}")
     if not feature_maps:
         raise ValueError("feature_maps: expected at least one (B, C, H, W) map, got none")
-    img_w, img_h = image_size
     if registration is None:
         registration = [None] * len(feature_maps)
     if len(registration) != len(feature_maps):
@@ -168,17 +215,8 @@ def sample_view(
             f"registration: expected one entry per feature map ({len(feature_maps)}), "
             f"got {len(registration)}"
         )
-    points_cam = transform_points(T_cam_ref, cells_ref.reshape(B, -1, 3))  # (B, P, 3)
-    in_front = points_cam[..., 2] > z_min  # (B, P)
-    # Double where: cells behind the camera are projected from a harmless dummy point, so
-    # neither the forward nor the backward ever divides by a tiny depth.
-    dummy = points_cam.new_tensor([0.0, 0.0, 1.0])
-    points_safe = torch.where(in_front[..., None], points_cam, dummy)  # (B, P, 3)
-    # inside the image extent (the outer edges of its edge pixels): one test for every map
-    uv_img, _ = project(points_safe, K)  # (B, P, 2), image pixels
-    u_img, v_img = uv_img[..., 0], uv_img[..., 1]
-    inside = in_front & (u_img >= -0.5) & (u_img <= img_w - 0.5)
-    inside = (inside & (v_img >= -0.5) & (v_img <= img_h - 0.5)).view(B, 1, D, H * W)
+    points_safe, inside = _project_cells(K, image_size, T_cam_ref, cells_ref, z_min)
+    inside = inside.view(B, 1, D, H * W)
     grids: dict[tuple, Tensor] = {}  # one projection per map size and registration
     if out is None:
         c_total = sum(int(f.shape[1]) for f in feature_maps)
@@ -259,3 +297,82 @@ def build_volume(
         )  # fmt: skip
         c0 += c
     return vol  # (B, C_total, D, H, W)
+
+
+def build_fused_volume(
+    views: list[tuple[list[Tensor], Tensor, Tensor]],
+    image_size: tuple[int, int],
+    cells_ref: Tensor,
+    fill_value: float = 0.0,
+    dtype: torch.dtype | None = None,
+    channels_last: bool = False,
+    registration: Sequence[Registration] | None = None,
+    query_weights: Tensor | None = None,
+) -> Tensor:
+    """The N-view volume: the reference's samples, then the queries' mean and variance.
+
+    Per cell, the query views that see it (:func:`view_coverage`) are averaged: the mean
+    and the variance of their samples, channel by channel. The result has the same size
+    for any number of query views and does not depend on their order, so one model serves
+    any K >= 1. With one query the mean is that query's samples exactly (``fill_value``
+    where it does not see the cell) and the variance is zero: the two-view volume of
+    :func:`build_volume` with zeros appended.
+
+    Args:
+        views: ``(feature_maps, K, T_cam_ref)`` per view, the reference first (``T_cam_ref``
+            the identity), then K >= 1 query views; see :func:`sample_view` for the shapes.
+            Every view has the same channels.
+        image_size: (W, H) of the images the ``K`` belong to.
+        cells_ref: (B, D, H, W, 3) cell centres in the reference camera frame, metres.
+        fill_value: value of reference cells outside its image, and of the query mean where
+            no query sees the cell (the variance is 0 there).
+        dtype: dtype of the volume; None: the maps' dtype (the statistics are float32).
+        channels_last: lay the volume out as ``torch.channels_last_3d``.
+        registration: per feature map of a view, see :func:`sample_view`.
+        query_weights: (B, K) weights in [0, 1] of the query views (0: the view is absent
+            for that item, e.g. padding in a batch of mixed K); None: all 1.
+
+    Returns:
+        (B, 3 C, D, H, W): reference (C), query mean (C), query variance (C).
+
+    Raises:
+        ValueError: without a query view, with views of different channels, or with
+            ``query_weights`` of the wrong shape.
+    """
+    if len(views) < 2:
+        raise ValueError(f"views: expected the reference and >= 1 query view, got {len(views)}")
+    _check_cells(cells_ref)
+    B, D, H, W, _ = cells_ref.shape
+    channels = [sum(int(f.shape[1]) for f in fmaps) for fmaps, _, _ in views]
+    if len(set(channels)) != 1:
+        raise ValueError(f"views: expected the same channels in every view, got {channels}")
+    C = channels[0]
+    num_q = len(views) - 1
+    if query_weights is not None and tuple(query_weights.shape) != (B, num_q):
+        raise ValueError(
+            f"query_weights: expected ({B}, {num_q}), got {tuple(query_weights.shape)}"
+        )
+    first = views[0][0][0]
+    dtype = first.dtype if dtype is None else dtype
+    if channels_last:
+        vol = first.new_empty(B, D, H, W, 3 * C, dtype=dtype).permute(0, 4, 1, 2, 3)
+    else:
+        vol = first.new_empty(B, 3 * C, D, H, W, dtype=dtype)
+    fmaps, K, T = views[0]
+    sample_view(fmaps, K, image_size, T, cells_ref, fill_value, out=vol[:, :C],
+                registration=registration)  # fmt: skip
+    s1 = s2 = n = None
+    for k, (fmaps, K, T) in enumerate(views[1:]):
+        x = sample_view(fmaps, K, image_size, T, cells_ref, 0.0, registration=registration)
+        w = view_coverage(K, image_size, T, cells_ref).to(x.dtype)  # (B, 1, D, H, W)
+        if query_weights is not None:
+            w = w * query_weights[:, k].to(x.dtype).view(B, 1, 1, 1, 1)
+        wx = w * x
+        s1, s2, n = (wx, wx * x, w) if s1 is None else (s1 + wx, s2 + wx * x, n + w)
+    covered = n > 0  # (B, 1, D, H, W)
+    n_safe = n.clamp_min(1e-6)
+    mean = s1 / n_safe
+    var = (s2 / n_safe - mean * mean).clamp_min(0.0)
+    vol[:, C : 2 * C] = torch.where(covered, mean, mean.new_tensor(fill_value))
+    vol[:, 2 * C :] = torch.where(covered, var, var.new_zeros(()))
+    return vol  # (B, 3 C, D, H, W)

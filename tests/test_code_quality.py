@@ -20,6 +20,7 @@ PURE_MODULES = (
     "estimator.types",
     "estimator.volume",
     "estimator.evaluation.intervals",
+    "estimator.evaluation.calibration",
     "estimator.analytic",
     "estimator.bop",
     "envs.camera",

@@ -26,7 +26,7 @@ from estimator import bop
 from estimator import roi as roi_lib
 from estimator.data.augment import AugmentConfig, augment_image
 from estimator.data.geometric import GeometricAugment, ViewWarp, draw_view_warp, identity_warp
-from estimator.data.pairs import BAD_INPUT, MetaPair, scene_pairs
+from estimator.data.pairs import BAD_INPUT, MetaPair, relative_camera_pose, scene_pairs
 from estimator.geometry import invert_transform
 from estimator.imaging import crop_with_K, resize_mask, resize_with_K
 from estimator.types import View
@@ -55,6 +55,11 @@ class PairSample(NamedTuple):
             metres (NaN without a RoI).
         loc_rgb: (3, H, W) float32 whole reference image resized (= ref_rgb without a RoI).
         mask_loc: (H, W) bool visible mask of ``loc_rgb``.
+        extra_rgb: (E, 3, H, W) float32 more query views of the scene, cut like the query
+            (N-view training, ``extra_queries``; E = 0 without); unused slots are zeros.
+        extra_K: (E, 3, 3) float32 their crops' intrinsics (unused slots: identity).
+        extra_T_query_ref: (E, 4, 4) float32 reference camera to each extra view's camera.
+        extra_valid: (E,) bool which slots hold a view (the first ``k``).
     """
 
     ref_rgb: torch.Tensor
@@ -73,6 +78,10 @@ class PairSample(NamedTuple):
     center_ref: torch.Tensor
     loc_rgb: torch.Tensor
     mask_loc: torch.Tensor
+    extra_rgb: torch.Tensor
+    extra_K: torch.Tensor
+    extra_T_query_ref: torch.Tensor
+    extra_valid: torch.Tensor
 
 
 class PairDataset(Dataset):
@@ -98,6 +107,10 @@ class PairDataset(Dataset):
             (resize the whole images).
         roi_jitter: the initial centre's training noise with ``roi`` (None: none).
         geometric: per-view geometric augmentation of the crops (needs ``roi``), or None.
+        extra_queries: N-view training (needs ``roi``): each pair also gets ``k`` other views
+            of its scene (with a known camera pose, neither the reference nor the query)
+            as more query views, ``k`` drawn uniformly from ``0 .. extra_queries`` (at most
+            the scene's other views), cut around the same initial centre.
 
     Where training cannot cut a pair as inference would, it still returns one (inference
     would answer ``not_found``): a reference without a visible mask is cut around the true
@@ -118,6 +131,7 @@ class PairDataset(Dataset):
         roi: roi_lib.RoiSpec | None = None,
         roi_jitter: roi_lib.RoiJitter | None = None,
         geometric: GeometricAugment | None = None,
+        extra_queries: int = 0,
     ) -> None:
         if isinstance(roots, (str, Path)):
             roots = [roots]
@@ -134,6 +148,13 @@ class PairDataset(Dataset):
         if geometric is not None and roi is None:
             raise ValueError("geometric: the geometric augmentation warps RoI crops; give roi too")
         self.geometric = geometric
+        if int(extra_queries) != extra_queries or extra_queries < 0:
+            raise ValueError(f"extra_queries: expected an integer >= 0, got {extra_queries}")
+        if extra_queries and roi is None:
+            raise ValueError("extra_queries: the extra views are cut as RoI crops; give roi too")
+        self.extra_queries = int(extra_queries)
+        self._scene_metas: list[list[bop.ViewMeta]] = []
+        self._pair_scene: list[int] = []
         self.skip_bad = bool(skip_bad)
         self.num_skipped = 0
         self.pairs: list[MetaPair] = []
@@ -146,7 +167,10 @@ class PairDataset(Dataset):
             except BAD_INPUT as e:
                 self._bad(e)
                 continue
-            self.pairs += scene_pairs(metas, max_gap)
+            pairs = scene_pairs(metas, max_gap)
+            self._pair_scene += [len(self._scene_metas)] * len(pairs)
+            self._scene_metas.append(list(metas))
+            self.pairs += pairs
 
     def _bad(self, error: Exception) -> None:
         if not self.skip_bad:
@@ -246,6 +270,7 @@ class PairDataset(Dataset):
             rgb_r, mask_r, K = rgb_l, mask_l, K_l
             rgb_q, mask_q, K_q = self._resize(query)
             center = np.full(3, np.nan)
+            extra = self._no_extra()
         else:
             center = self._roi_center(p, mask_l, K_l)
             warp_r = self._warp(ref, roi_lib.reference_box(center, ref.K, self.roi))
@@ -257,6 +282,7 @@ class PairDataset(Dataset):
             R_r[:3, :3], R_q[:3, :3] = warp_r.rotation, warp_q.rotation
             T_ref_obj = R_r @ T_ref_obj
             T_query_ref = R_q @ T_query_ref @ R_r.T
+            extra = self._extra_views(index, p, center, R_r)  # cut around the unturned centre
             center = warp_r.rotation @ center
         img_r, img_q = self._to_tensor(rgb_r), self._to_tensor(rgb_q)
         img_l = img_r if self.roi is None else self._to_tensor(rgb_l)
@@ -281,7 +307,58 @@ class PairDataset(Dataset):
             center_ref=torch.as_tensor(center, dtype=f32),
             loc_rgb=img_l,
             mask_loc=torch.from_numpy(np.ascontiguousarray(mask_l)),
+            **extra,
         )
+
+    def _no_extra(self) -> dict[str, torch.Tensor]:
+        """The extra-view fields with every slot empty."""
+        E, (W, H) = self.extra_queries, self.image_size
+        eye3 = torch.eye(3).expand(E, 3, 3).clone()
+        return {
+            "extra_rgb": torch.zeros(E, 3, H, W),
+            "extra_K": eye3,
+            "extra_T_query_ref": torch.eye(4).expand(E, 4, 4).clone(),
+            "extra_valid": torch.zeros(E, dtype=torch.bool),
+        }
+
+    def _extra_views(
+        self, index: int, p: MetaPair, center: np.ndarray, R_r: np.ndarray
+    ) -> dict[str, torch.Tensor]:
+        """``k`` more query views of the pair's scene, cut around ``center`` (unturned frame).
+
+        Args:
+            index: the pair's index.
+            p: the pair.
+            center: (3,) initial centre in the reference camera before its turn, metres.
+            R_r: (4, 4) the reference crop's camera turn (identity without ``geometric``).
+        """
+        fields = self._no_extra()
+        if not self.extra_queries:
+            return fields
+        used = {p.ref.im_id, p.query.im_id}
+        cands = []
+        for m in self._scene_metas[self._pair_scene[index]]:
+            if m.im_id in used:
+                continue
+            T = relative_camera_pose(p.ref, m)
+            if T is not None:
+                cands.append((m, T))
+        k = int(torch.randint(0, self.extra_queries + 1, ()).item())  # seeded workers
+        order = torch.randperm(len(cands)).tolist()[: min(k, len(cands))]
+        for slot, j in enumerate(order):
+            meta, T_e_ref = cands[j]
+            view = bop.load_view(meta, load_depth=False)
+            warp = self._warp(view, roi_lib.query_box(center, T_e_ref, view.K, self.roi))
+            rgb, _, K_e = self._crop(view, warp)
+            R_e = np.eye(4)
+            R_e[:3, :3] = warp.rotation
+            fields["extra_rgb"][slot] = self._to_tensor(rgb)
+            fields["extra_K"][slot] = torch.as_tensor(K_e, dtype=torch.float32)
+            fields["extra_T_query_ref"][slot] = torch.as_tensor(
+                R_e @ T_e_ref @ R_r.T, dtype=torch.float32
+            )
+            fields["extra_valid"][slot] = True
+        return fields
 
     def __getitem__(self, index: int) -> PairSample:
         """The pair ``index``; with ``skip_bad``, the next loadable pair after a bad one."""

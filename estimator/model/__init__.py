@@ -2,8 +2,8 @@
 
 ========================  ==================================================================
 ``config``                ``EstimatorConfig`` and its presets ("paper", "fast", "tiny")
-``records``               ``EstimatorInput`` / ``Output`` / ``Targets``, ``LevelOutput``,
-                          ``LossTerms``, ``StoredObject``
+``records``               ``EstimatorInput`` / ``Output`` / ``Targets``, ``ExtraQueries``,
+                          ``LevelOutput``, ``LossTerms``, ``StoredObject``
 ``network``               ``TwoViewEstimator`` (the ``nn.Module``: forward, initial centre)
 ``losses``                the paper's joint loss, as functions
 ``inference``             the numpy boundary: checks, ``predict``, ``encode_reference``,
@@ -19,6 +19,7 @@ from estimator.model.records import (
     EstimatorInput,
     EstimatorOutput,
     EstimatorTargets,
+    ExtraQueries,
     LevelOutput,
     LossTerms,
     StoredObject,
@@ -30,6 +31,7 @@ __all__ = [
     "EstimatorInput",
     "EstimatorOutput",
     "EstimatorTargets",
+    "ExtraQueries",
     "LevelOutput",
     "LossTerms",
     "StoredObject",

@@ -23,6 +23,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "objective": ("joint", "pvnet"),
     "feature_registration": ("resized", "strided"),
     "solver": ("soft_ransac", "svd"),
+    "query_fusion": ("concat", "mean_var"),
 }
 """The string fields and the values each may take (checked in ``__post_init__``)."""
 
@@ -86,6 +87,12 @@ class EstimatorConfig:
     path at 4j - 2; the models shipped before issue 19) or "strided" (the decoder upsamples
     onto the stride-2 grid, so the map lies exactly at 4j, and the volume samples it there:
     ``FeatureNet.registration``)."""
+    query_fusion: str = "concat"
+    """How the query views enter the volume: "concat" (the paper's two views: reference and
+    one query, channels concatenated; the shipped two-view models) or "mean_var" (any number
+    K >= 1 of query views: per cell the reference's samples, then the mean and the variance
+    over the query views that see the cell, ``volume.build_fused_volume``; order-invariant,
+    and with K = 1 the two-view volume with zeros appended)."""
     fine_center_grad: bool = False
     """Let the fine level's losses reach the coarse level through the fine grid's centre
     (the coarse pose); False: the centre is detached (the shipped models)."""
@@ -263,5 +270,6 @@ LEGACY_DEFAULTS: dict[str, Any] = {
     "kl_keypoint_reduction": "mean",
     "feature_registration": "resized",
     "fine_center_grad": False,
+    "query_fusion": "concat",
 }
 """What a config file without these fields was trained with (``EstimatorConfig.from_dict``)."""

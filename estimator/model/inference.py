@@ -16,6 +16,7 @@ Conventions: metres, the reference camera's OpenCV frame, ``T_a_b`` maps frame b
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -45,6 +46,7 @@ __all__ = [
     "encode_reference",
     "encode_view",
     "estimate",
+    "estimate_views",
     "localise",
     "predict",
 ]
@@ -178,15 +180,15 @@ def encode_query(
     return _encode_crop(model, rgb, K, box)
 
 
-def _check_pose(T_query_ref: np.ndarray) -> np.ndarray:
-    T_query_ref = as_array(T_query_ref, "T_query_ref").astype(np.float64)
+def _check_pose(T_query_ref: np.ndarray, name: str = "T_query_ref") -> np.ndarray:
+    T_query_ref = as_array(T_query_ref, name).astype(np.float64)
     if T_query_ref.shape != (4, 4):
-        raise ValueError(f"T_query_ref: expected shape (4, 4), got {T_query_ref.shape}")
-    geometry.check_rigid("T_query_ref", T_query_ref)
+        raise ValueError(f"{name}: expected shape (4, 4), got {T_query_ref.shape}")
+    geometry.check_rigid(name, T_query_ref)
     baseline = float(np.linalg.norm(T_query_ref[:3, 3]))
     if baseline <= 1e-3:
         raise ValueError(
-            f"T_query_ref: expected a baseline > 1 mm between the cameras, got {baseline:.2e} m"
+            f"{name}: expected a baseline > 1 mm between the cameras, got {baseline:.2e} m"
         )
     return T_query_ref
 
@@ -217,27 +219,76 @@ def estimate(
     Raises:
         ValueError: naming the argument, on a bad image, K, T_query_ref or center.
     """
+    return estimate_views(model, ref, [query], [T_query_ref], center)
+
+
+def estimate_views(
+    model: TwoViewEstimator,
+    ref: Reference,
+    queries: Sequence[View],
+    T_query_refs: Sequence[np.ndarray],
+    center: np.ndarray | None = None,
+) -> Estimate:
+    """The pose from an encoded reference and K >= 1 query views fused in one volume.
+
+    A model with ``config.query_fusion == "concat"`` takes one query; ``"mean_var"`` any
+    number (``volume.build_fused_volume``). A query whose crop is undefined (the initial
+    centre behind its camera) is left out; with none left the estimate is ``not_found``.
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference`.
+        queries: the query views, each of the reference image's size and ``K``.
+        T_query_refs: (4, 4) rigid reference-to-query camera transform per query, metres
+            (baseline > 1 mm each).
+        center: (3,) initial centre, reference camera, metres; None or ``ref.center_ref``:
+            the reference's crop is used, another centre re-crops the reference around it.
+
+    Returns:
+        Estimate (see :func:`estimate`).
+
+    Raises:
+        ValueError: naming the argument, on a bad image, K, pose or centre, on a count of
+            queries the model cannot fuse, or on ``queries`` and ``T_query_refs`` of
+            different lengths.
+    """
     if model.config.objective != "joint":
         raise ValueError(
             f"model: a {model.config.objective!r} network has no pose head; wrap it in "
             "estimator.baselines.MonocularBaseline or LateFusionBaseline"
         )
-    check_rgb("query.rgb", query.rgb)
-    check_same_camera(query.K, np.asarray(ref.view.K, np.float64))
-    if np.asarray(query.rgb).shape != np.asarray(ref.view.rgb).shape:
+    queries, T_query_refs = list(queries), list(T_query_refs)
+    if not queries or len(queries) != len(T_query_refs):
         raise ValueError(
-            f"query.rgb: expected the shape of the reference image {ref.view.rgb.shape}, "
-            f"got {query.rgb.shape}"
+            f"queries, T_query_refs: expected the same number >= 1 of views and poses, got "
+            f"{len(queries)} and {len(T_query_refs)}"
         )
-    T_query_ref = _check_pose(T_query_ref)
+    limit = model.max_query_views
+    if limit is not None and len(queries) > limit:
+        raise ValueError(
+            f"queries: this model fuses at most {limit} query view (query_fusion="
+            f"{model.config.query_fusion!r}), got {len(queries)}"
+        )
+    poses = []
+    for i, (query, T) in enumerate(zip(queries, T_query_refs, strict=True)):
+        name = "query" if len(queries) == 1 else f"queries[{i}]"
+        check_rgb(f"{name}.rgb", query.rgb)
+        check_same_camera(query.K, np.asarray(ref.view.K, np.float64))
+        if np.asarray(query.rgb).shape != np.asarray(ref.view.rgb).shape:
+            raise ValueError(
+                f"{name}.rgb: expected the shape of the reference image {ref.view.rgb.shape}, "
+                f"got {query.rgb.shape}"
+            )
+        poses.append(_check_pose(T, "T_query_ref" if len(queries) == 1 else f"T_query_refs[{i}]"))
     if center is not None:
         center = check_point("center", center)
         if not np.allclose(center, ref.center_ref, atol=1e-9):
             ref = encode_reference(model, ref.view, center)
     if ref.features is None:
         return _not_found(model, ref.center_ref)
-    q = encode_query(model, ref, query, T_query_ref)
-    if q is None:
+    encoded = [(encode_query(model, ref, q, T), T) for q, T in zip(queries, poses, strict=True)]
+    encoded = [(q, T) for q, T in encoded if q is not None]
+    if not encoded:
         return _not_found(model, ref.center_ref)
     dev = _device(model)
 
@@ -245,9 +296,12 @@ def estimate(
         return torch.as_tensor(x, dtype=torch.float32, device=dev)[None]
 
     r = ref.features
+    (q, T), rest = encoded[0], encoded[1:]
+    one = torch.ones(1, dtype=torch.bool, device=dev)
+    extra = [(qe.features, t(qe.K), t(Te), one) for qe, Te in rest] or None
     with _EvalMode(model):
         out = model.forward_features(
-            r.features, q.features, t(r.K), t(T_query_ref), t(ref.center_ref), t(q.K)
+            r.features, q.features, t(r.K), t(T), t(ref.center_ref), t(q.K), extra=extra
         )
         conf = float(confidence(model, out)[0])
     level = out.fine if out.fine is not None else out.coarse

@@ -85,10 +85,12 @@ class TwoViewEstimator(nn.Module):
             registered_upsampling=config.feature_registration == "strided",
         )
         per_view = config.full_channels + config.quarter_channels + 1  # features + mask
+        # concat: reference + query; mean_var: reference + the queries' mean and variance
+        in_channels = (2 if config.query_fusion == "concat" else 3) * per_view
         joint = config.objective == "joint"
         self.coarse_head = (
             keypoints.KeypointHead(
-                2 * per_view, config.num_keypoints, config.head_hidden, config.coarse_head_layers
+                in_channels, config.num_keypoints, config.head_hidden, config.coarse_head_layers
             )
             if joint
             else None
@@ -96,7 +98,7 @@ class TwoViewEstimator(nn.Module):
         self.fine_shape, self.fine_spacing = config.fine_grid(self.diameter)
         self.fine_head = (
             keypoints.KeypointHead(
-                2 * per_view, config.num_keypoints, config.head_hidden, config.fine_head_layers
+                in_channels, config.num_keypoints, config.head_hidden, config.fine_head_layers
             )
             if config.use_fine and joint
             else None
@@ -115,6 +117,11 @@ class TwoViewEstimator(nn.Module):
     def image_size(self) -> tuple[int, int]:
         """(W, H) of the network input, pixels."""
         return self.config.image_width, self.config.image_height
+
+    @property
+    def max_query_views(self) -> int | None:
+        """How many query views one estimate can fuse: 1 ("concat"), None: any ("mean_var")."""
+        return 1 if self.config.query_fusion == "concat" else None
 
     @property
     def prior_depth(self) -> float:
@@ -265,9 +272,14 @@ class TwoViewEstimator(nn.Module):
         shape: tuple[int, int, int],
         spacing: float,
         views: list,
+        query_weights: torch.Tensor | None = None,
     ) -> LevelOutput:
         cells = volume.make_grid(center_ref, shape, spacing)  # (B, D, H, W, 3)
-        vol = volume.build_volume(
+        build = volume.build_volume
+        kwargs = {}
+        if self.config.query_fusion == "mean_var":
+            build, kwargs = volume.build_fused_volume, {"query_weights": query_weights}
+        vol = build(
             views,
             self.image_size,
             cells,
@@ -275,6 +287,7 @@ class TwoViewEstimator(nn.Module):
             dtype=torch.bfloat16 if self._use_fused() else None,  # what the bf16 heads take
             channels_last=True,  # NDHWC: oneDNN's layout, no reorder before the heads
             registration=self.sampled_registration(),
+            **kwargs,
         )
         log_probs = self._head(head, vol)  # (B, N, D, H, W)
         kps, spread = keypoints.soft_argmax(log_probs, cells)  # (B, N, 3), (B, N)
@@ -304,13 +317,43 @@ class TwoViewEstimator(nn.Module):
             x = getattr(batch, name)
             if tuple(x.shape) != (B, 3, H, W):
                 raise ValueError(f"batch.{name}: expected ({B}, 3, {H}, {W}), got {tuple(x.shape)}")
-        feats = self.features(torch.cat([getattr(batch, n) for n in names], 0))
+        images = [getattr(batch, n) for n in names]
+        extra, valid = batch.extra, None
+        if extra is not None:
+            E = extra.rgb.shape[1]
+            if tuple(extra.rgb.shape) != (B, E, 3, H, W) or tuple(extra.valid.shape) != (B, E):
+                raise ValueError(
+                    f"batch.extra: expected rgb ({B}, E, 3, {H}, {W}) and valid ({B}, E), got "
+                    f"{tuple(extra.rgb.shape)} and {tuple(extra.valid.shape)}"
+                )
+            valid = extra.valid.to(torch.bool)
+            images.append(extra.rgb[valid])  # (M, 3, H, W): only the views that exist
+        feats = self.features(torch.cat(images, 0))
         ref = ViewFeatures(*(f[:B] for f in feats))
         query = ViewFeatures(*(f[B : 2 * B] for f in feats))
-        loc = ViewFeatures(*(f[2 * B :] for f in feats)) if batch.loc_rgb is not None else None
+        n_loc = B if batch.loc_rgb is not None else 0
+        loc = ViewFeatures(*(f[2 * B : 2 * B + n_loc] for f in feats)) if n_loc else None
+        extra_views = None
+        if extra is not None:
+            flat = [f[2 * B + n_loc :] for f in feats]  # (M, ...) per map
+            extra_views = []
+            for e in range(extra.rgb.shape[1]):
+                rows = valid[:, e]  # (B,)
+                # slot e of every item: its features where valid, zeros elsewhere (weight 0)
+                index = torch.cumsum(valid.flatten().long(), 0).view(B, -1)[:, e] - 1
+                maps = [
+                    torch.where(rows.view(B, *([1] * (f.ndim - 1))), f[index.clamp_min(0)], 0.0)
+                    if f.shape[0]
+                    else f.new_zeros(B, *f.shape[1:])
+                    for f in flat
+                ]
+                extra_views.append(
+                    (ViewFeatures(*maps), extra.K[:, e], extra.T_query_ref[:, e], rows)
+                )
         return self.forward_features(
-            ref, query, batch.K, batch.T_query_ref, batch.center_ref, batch.K_query, loc
-        )
+            ref, query, batch.K, batch.T_query_ref, batch.center_ref, batch.K_query, loc,
+            extra_views,
+        )  # fmt: skip
 
     def forward_features(
         self,
@@ -321,10 +364,21 @@ class TwoViewEstimator(nn.Module):
         center_ref: torch.Tensor | None = None,
         K_query: torch.Tensor | None = None,
         loc: ViewFeatures | None = None,
+        extra: list[tuple[ViewFeatures, torch.Tensor, torch.Tensor, torch.Tensor]] | None = None,
     ) -> EstimatorOutput:
-        """The 3D part of :meth:`forward` on already computed features (same arguments)."""
+        """The 3D part of :meth:`forward` on already computed features (same arguments).
+
+        ``extra``: more query views, one ``(features, K (B, 3, 3), T_query_ref (B, 4, 4),
+        valid (B,) bool)`` each, fused with the first query (``config.query_fusion ==
+        "mean_var"`` only); None or empty: the first query alone.
+        """
         B = K.shape[0]
         K_query = K if K_query is None else K_query
+        if extra and self.config.query_fusion != "mean_var":
+            raise ValueError(
+                f"extra: this model fuses one query view (query_fusion="
+                f"{self.config.query_fusion!r}); {len(extra)} more were given"
+            )
         if self.config.objective == "pvnet":  # the feature network alone: no volume, no pose
             center = self.initial_center(ref.seg_logits, K) if center_ref is None else center_ref
             return EstimatorOutput(
@@ -335,6 +389,13 @@ class TwoViewEstimator(nn.Module):
             ([ref.full, ref.quarter, torch.sigmoid(ref.seg_logits)], K, eye),
             ([query.full, query.quarter, torch.sigmoid(query.seg_logits)], K_query, T_query_ref),
         ]
+        weights = None
+        if self.config.query_fusion == "mean_var":
+            for f, K_e, T_e, _ in extra or []:
+                views.append(([f.full, f.quarter, torch.sigmoid(f.seg_logits)], K_e, T_e))
+            if extra:
+                ones = K.new_ones(B, 1)
+                weights = torch.cat([ones] + [v.to(K.dtype)[:, None] for *_, v in extra], 1)
         center = self.initial_center(ref.seg_logits, K) if center_ref is None else center_ref
         center = center.to(K.dtype)
         coarse = self._level(
@@ -343,6 +404,7 @@ class TwoViewEstimator(nn.Module):
             tuple(self.config.coarse_shape),
             self.config.coarse_spacing,
             views,
+            weights,
         )
         fine = None
         T_final = coarse.solver.T_ref_obj
@@ -351,7 +413,7 @@ class TwoViewEstimator(nn.Module):
             T_c = T_final if self.config.fine_center_grad else T_final.detach()
             fine_center = geometry.transform_points(T_c, c_obj)[:, 0]  # (B, 3)
             fine = self._level(
-                self.fine_head, fine_center, self.fine_shape, self.fine_spacing, views
+                self.fine_head, fine_center, self.fine_shape, self.fine_spacing, views, weights
             )
             T_final = fine.solver.T_ref_obj
         return EstimatorOutput(
@@ -451,6 +513,30 @@ class TwoViewEstimator(nn.Module):
             Estimate (see :func:`estimator.model.inference.estimate`).
         """
         return inference.estimate(self, ref, query, T_query_ref, center)
+
+    def estimate_views(
+        self,
+        ref: Reference,
+        queries: list[View],
+        T_query_refs: list[np.ndarray],
+        *,
+        center: np.ndarray | None = None,
+    ) -> Estimate:
+        """The pose from an encoded reference and K >= 1 query views in one volume.
+
+        See :func:`estimator.model.inference.estimate_views`; a "concat" model takes one
+        query (:attr:`max_query_views`).
+
+        Args:
+            ref: from :meth:`encode_reference`.
+            queries: the query views (the reference's image size and ``K``).
+            T_query_refs: (4, 4) rigid reference-to-query transform per query, metres.
+            center: (3,) initial centre, reference camera, metres; None: ``ref.center_ref``.
+
+        Returns:
+            Estimate.
+        """
+        return inference.estimate_views(self, ref, queries, T_query_refs, center)
 
     # ------------------------------------------------------------------ checkpoints
 

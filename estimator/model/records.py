@@ -20,6 +20,7 @@ __all__ = [
     "EstimatorInput",
     "EstimatorOutput",
     "EstimatorTargets",
+    "ExtraQueries",
     "LevelOutput",
     "Localisation",
     "LossTerms",
@@ -72,6 +73,8 @@ class EstimatorInput(NamedTuple):
         K_query: (B, 3, 3) intrinsics of the query crops; None: ``K``.
         loc_rgb: (B, 3, H, W) whole reference images resized to the config size (trains
             the localisation), or None.
+        extra: more query views for an N-view model (``config.query_fusion == "mean_var"``),
+            or None: the pair's query alone.
     """
 
     ref_rgb: torch.Tensor
@@ -81,6 +84,26 @@ class EstimatorInput(NamedTuple):
     center_ref: torch.Tensor | None = None
     K_query: torch.Tensor | None = None
     loc_rgb: torch.Tensor | None = None
+    extra: ExtraQueries | None = None
+
+
+class ExtraQueries(NamedTuple):
+    """Query views beyond the first, E slots per item, some of them empty.
+
+    An item with k extra views fills slots ``0 .. k-1`` and leaves the rest invalid, so a
+    batch mixes items of different K; invalid slots never reach the feature network.
+
+    Attributes:
+        rgb: (B, E, 3, H, W) crops, normalised like ``query_rgb`` (invalid slots: any values).
+        K: (B, E, 3, 3) intrinsics of the crops.
+        T_query_ref: (B, E, 4, 4) reference-camera to that query camera, metres.
+        valid: (B, E) bool, which slots hold a view.
+    """
+
+    rgb: torch.Tensor
+    K: torch.Tensor
+    T_query_ref: torch.Tensor
+    valid: torch.Tensor
 
 
 class RoiView(NamedTuple):

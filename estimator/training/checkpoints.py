@@ -35,6 +35,7 @@ __all__ = [
     "atomic_torch_save",
     "capture_rng_state",
     "check_resume_compatible",
+    "init_from",
     "load_checkpoint",
     "remove_stale_temps",
     "restore_rng_state",
@@ -221,3 +222,63 @@ def check_resume_compatible(
         raise ValueError(
             "resume: the checkpoint's config differs from this run's: " + "; ".join(parts)
         )
+
+
+def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> list[str]:
+    """Load a trained estimator's weights into ``model``, widening grown input channels.
+
+    Every tensor of ``model`` must exist in the source with the same shape, or with the
+    same shape except a larger dimension 1 (a convolution's input channels: a "concat"
+    model's first head layers in a "mean_var" model); those keep the source's values in
+    their first channels and zeros in the rest, so the widened model computes what the
+    source computed while the new inputs are zero (K = 1: the variance channels).
+
+    Args:
+        model: the new model (its config may differ in ``query_fusion``).
+        path: an exported estimator (``TwoViewEstimator.save``) or a training checkpoint.
+
+    Returns:
+        The names of the widened tensors.
+
+    Raises:
+        ValueError: on a missing or foreign file, a tensor missing from the source, or one
+            whose shape cannot be widened into the model's.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"init_from: no file at {path}")
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    state = None
+    if isinstance(ckpt, Mapping):  # an exported estimator, or a training checkpoint
+        state = ckpt.get("state_dict", ckpt.get("model"))
+    if not isinstance(state, Mapping):
+        raise ValueError(
+            f"init_from: {path} holds no 'state_dict' or 'model' weights (not an estimator file)"
+        )
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    if missing:
+        raise ValueError(f"init_from: {path} lacks {len(missing)} tensors, e.g. {missing[:3]}")
+    new, widened = {}, []
+    for name, dst in own.items():
+        src = state[name]
+        if src.shape == dst.shape:
+            new[name] = src
+            continue
+        same_but_1 = (
+            src.ndim == dst.ndim >= 2
+            and src.shape[0] == dst.shape[0]
+            and src.shape[2:] == dst.shape[2:]
+            and src.shape[1] < dst.shape[1]
+        )
+        if not same_but_1:
+            raise ValueError(
+                f"init_from: {name} has shape {tuple(src.shape)} in {path}, "
+                f"{tuple(dst.shape)} here (only input channels may grow)"
+            )
+        w = torch.zeros_like(dst)
+        w[:, : src.shape[1]] = src
+        new[name] = w
+        widened.append(name)
+    model.load_state_dict(new)
+    return widened

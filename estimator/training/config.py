@@ -94,6 +94,15 @@ class TrainConfig:
     """PVNet-style per-view geometric augmentation of the crops (in-plane rotation, zoom,
     shift; ``estimator.data.geometric.GeometricAugment`` fields, ``{}`` its defaults) or
     None (none); needs ``roi``."""
+    extra_queries: int = 0
+    """N-view training: each pair gets ``k`` more query views of its scene, ``k`` drawn
+    uniformly from ``0 .. extra_queries`` (so K = 1 + k query views); needs
+    ``estimator.query_fusion: mean_var``. 0: two-view pairs."""
+    init_from: str = ""
+    """Start from a trained estimator's weights (an exported ``estimator.pt`` or a training
+    checkpoint) instead of a random init; a weight whose input channels grew (a "concat"
+    model's heads in a "mean_var" model) keeps the old values in its first channels and
+    zeros in the new ones, so the new model starts as the old one at K = 1. Empty: none."""
     val_every: int = 250
     """Validate every this many steps (and at the end)."""
     ckpt_every: int = 100
@@ -157,6 +166,15 @@ class TrainConfig:
             if not self.roi:
                 raise ValueError("geometric_augment: warps RoI crops; expected roi: true")
             self.geometric()  # a clear error on a bad field or range now
+        if int(self.extra_queries) < 0:
+            raise ValueError(f"extra_queries: expected an int >= 0, got {self.extra_queries}")
+        if self.extra_queries and self.estimator.get("query_fusion", "concat") != "mean_var":
+            raise ValueError(
+                "extra_queries: more query views need estimator.query_fusion: mean_var, got "
+                f"{self.estimator.get('query_fusion', 'concat')!r}"
+            )
+        if self.extra_queries and not self.roi:
+            raise ValueError("extra_queries: the extra views are cut as RoI crops; expected roi")
         names = {f.name for f in dataclasses.fields(EstimatorConfig)}
         unknown = sorted(set(self.estimator) - names)
         if unknown:

@@ -17,7 +17,13 @@ from torch.utils.data import Sampler
 
 from estimator import bop
 from estimator.features import normalize_unit
-from estimator.model import EstimatorConfig, EstimatorInput, EstimatorTargets, TwoViewEstimator
+from estimator.model import (
+    EstimatorConfig,
+    EstimatorInput,
+    EstimatorTargets,
+    ExtraQueries,
+    TwoViewEstimator,
+)
 from estimator.training.config import TrainConfig
 
 __all__ = ["SkipSampler", "batch_to_model", "build_estimator", "models_dir", "split_scenes"]
@@ -59,6 +65,7 @@ def batch_to_model(
             batch.center_ref.to(device),
             batch.K_query.to(device),
             normalize_unit(batch.loc_rgb.to(device)),
+            _extra(batch, device),
         )
         tgt = EstimatorTargets(
             T_ref_obj, mask_ref, batch.mask_query.to(device), batch.mask_loc.to(device)
@@ -82,6 +89,19 @@ def batch_to_model(
         batch.K_query.to(device),
     )
     return inp, EstimatorTargets(T_ref_obj, mask_ref, batch.mask_query.to(device))
+
+
+def _extra(batch: Any, device: torch.device) -> ExtraQueries | None:
+    """The batch's extra query views (N-view training), or None when it has none."""
+    valid = getattr(batch, "extra_valid", None)
+    if valid is None or valid.shape[1] == 0 or not bool(valid.any()):
+        return None
+    return ExtraQueries(
+        normalize_unit(batch.extra_rgb.to(device)),
+        batch.extra_K.to(device),
+        batch.extra_T_query_ref.to(device),
+        valid.to(device),
+    )
 
 
 def build_estimator(

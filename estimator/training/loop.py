@@ -42,6 +42,7 @@ from estimator.objects import ObjectModel
 from estimator.training.checkpoints import (
     atomic_torch_save,
     check_resume_compatible,
+    init_from,
     load_checkpoint,
     remove_stale_temps,
     restore_rng_state,
@@ -192,6 +193,10 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     if cfg.roi and "size_depth_factor" not in cfg.estimator:  # calibrated on the training data
         factor = probe.size_depth_factor(float(obj.diameter))
     model = build_estimator(cfg, obj, probe.mean_object_depth, factor).to(device)
+    if cfg.init_from and not resume:  # a resumed run has its weights in last.pt
+        widened = init_from(model, cfg.init_from)
+        if rank == 0:
+            print(f"init_from {cfg.init_from}: widened {widened or 'nothing'}", flush=True)
     model.set_precision(cfg.precision)  # convolutions in bf16 where supported (autocast)
     torch.manual_seed(cfg.seed + 1 + rank)  # distinct augmentation/jitter streams per rank
     est_cfg = model.config
@@ -201,6 +206,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     train_ds = PairDataset(
         train_scenes, cfg.obj_id, size, cfg.augment, skip_bad=cfg.skip_bad, roi=spec,
         roi_jitter=jitter, geometric=cfg.geometric(), augment_config=cfg.photometric(),
+        extra_queries=cfg.extra_queries,
     )  # fmt: skip
     val_loader = None
     if val_scenes and rank == 0:  # the RoI from the true mask without jitter
