@@ -224,7 +224,7 @@ def check_resume_compatible(
         )
 
 
-def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> list[str]:
+def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> tuple[list[str], list[str]]:
     """Load a trained estimator's weights into ``model``, widening grown input channels.
 
     Every tensor of ``model`` must exist in the source with the same shape, or with the
@@ -238,7 +238,9 @@ def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> list[str]:
         path: an exported estimator (``TwoViewEstimator.save``) or a training checkpoint.
 
     Returns:
-        The names of the widened tensors.
+        (the names of the widened tensors, the estimator-config fields in which the source
+        differs from ``model.config``; an exported file's config counts missing fields at
+        their ``LEGACY_DEFAULTS``, a training checkpoint's ``estimator_config`` likewise).
 
     Raises:
         ValueError: on a missing or foreign file, a tensor missing from the source, or one
@@ -281,4 +283,9 @@ def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> list[str]:
         new[name] = w
         widened.append(name)
     model.load_state_dict(new)
-    return widened
+    src_cfg = ckpt.get("config", ckpt.get("estimator_config"))
+    differ = []
+    if isinstance(src_cfg, Mapping):
+        saved = {**EstimatorConfig().to_dict(), **LEGACY_DEFAULTS, **src_cfg}
+        differ = _config_diff(saved, model.config.to_dict())
+    return widened, differ

@@ -194,9 +194,14 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
         factor = probe.size_depth_factor(float(obj.diameter))
     model = build_estimator(cfg, obj, probe.mean_object_depth, factor).to(device)
     if cfg.init_from and not resume:  # a resumed run has its weights in last.pt
-        widened = init_from(model, cfg.init_from)
+        widened, differ = init_from(model, cfg.init_from)
         if rank == 0:
             print(f"init_from {cfg.init_from}: widened {widened or 'nothing'}", flush=True)
+            differ = [k for k in differ if k != "query_fusion"]  # the widening itself
+            if differ:
+                warnings.warn(
+                    f"init_from: the source's estimator config differs in {differ}", stacklevel=2
+                )
     model.set_precision(cfg.precision)  # convolutions in bf16 where supported (autocast)
     torch.manual_seed(cfg.seed + 1 + rank)  # distinct augmentation/jitter streams per rank
     est_cfg = model.config

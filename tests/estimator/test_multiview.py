@@ -100,7 +100,8 @@ def _mean_var_from(concat_model, box, tmp_path):
     concat_model.save(path)
     cfg = EstimatorConfig.preset("tiny", query_fusion="mean_var")
     model = TwoViewEstimator(cfg, box).eval()
-    widened = init_from(model, path)
+    widened, differ = init_from(model, path)
+    assert differ == ["query_fusion"]
     return model, widened
 
 
