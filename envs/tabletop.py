@@ -348,6 +348,15 @@ class TabletopEnv(gym.Env):
         """(terminated, truncated) after ``n_moves`` moves."""
         return True, False
 
+    def _estimate(self, query: View, T_query_ref: np.ndarray) -> Estimate:
+        """The estimator on the reference and this query view (baseline > 1 mm)."""
+        return self.estimator.estimate(
+            self._ref_enc, query, T_query_ref, center=self._center_ref, rng=self.np_random
+        )
+
+    def _on_move(self, res: MoveResult) -> None:
+        """Called once a move is taken (after its reward), not for ``try_displacements``."""
+
     # ------------------------------------------------------------------ Gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -401,6 +410,7 @@ class TabletopEnv(gym.Env):
         res = self._move(displacement)
         reward, terms = self._get_rew(res, prev)
         self._result = res
+        self._on_move(res)
         self._n_moves += 1
         terminated, truncated = self._is_terminal(self._n_moves)
         self._done = terminated or truncated
@@ -498,9 +508,7 @@ class TabletopEnv(gym.Env):
         if baseline <= MIN_BASELINE_M:  # no baseline, no estimate
             est = Estimate.not_found(self.object_model.keypoints, self._center_ref)
         else:
-            est = self.estimator.estimate(
-                self._ref_enc, query, T_query_ref, center=self._center_ref, rng=self.np_random
-            )
+            est = self._estimate(query, T_query_ref)
         T_gt = ref.T_cam_obj
         add = self._scorer.add(est.T_ref_obj, T_gt)
         add_s = self._scorer.add_s(est.T_ref_obj, T_gt)

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from envs.tabletop import MoveResult, TabletopEnv
+from envs.tabletop import MIN_BASELINE_M, MoveResult, TabletopEnv
+from estimator.types import Estimate, View
 
 
 class TabletopSequentialEnv(TabletopEnv):
@@ -25,6 +26,13 @@ class TabletopSequentialEnv(TabletopEnv):
     reward 0 and the current estimate stands (a stop before the first move is ignored and the
     displacement is applied). The estimator always runs on (reference, current view).
 
+    Fusion (``fuse_views``): with an estimator that fuses several query views in one volume
+    (``max_query_views`` None, e.g. a ``query_fusion: mean_var`` model), every view taken so
+    far (baseline > 1 mm) and the current one enter one estimate (``estimate_views``);
+    otherwise the estimator runs on (reference, current view). ``"auto"`` fuses when the
+    estimator can, ``"all"`` requires it (``ValueError`` otherwise), ``"last"`` never fuses.
+    ``info["num_views_fused"]`` is the number of query views in the estimate.
+
     Reward: the improvement of ``success + dense`` over the previous estimate (the floor
     ``0 - dense_cap`` before the first one) minus ``move_cost * travel_m`` (travel from the
     previous camera centre); so the episode return is the last estimate's score plus
@@ -34,18 +42,61 @@ class TabletopSequentialEnv(TabletopEnv):
     Args:
         max_steps: moves after which the episode is truncated (also set by the registered
             ``max_episode_steps``; give both when changing it).
+        fuse_views: "auto", "all" or "last" (see Fusion).
         **kwargs: the ``TabletopEnv`` settings.
     """
 
-    def __init__(self, max_steps: int = 4, **kwargs: Any) -> None:
+    FUSE_CHOICES = ("auto", "all", "last")
+
+    def __init__(self, max_steps: int = 4, fuse_views: str = "auto", **kwargs: Any) -> None:
         if (
             isinstance(max_steps, bool)
             or not isinstance(max_steps, (int, np.integer))
             or max_steps < 1
         ):
             raise ValueError(f"max_steps: expected an int >= 1, got {max_steps!r}")
+        if fuse_views not in self.FUSE_CHOICES:
+            raise ValueError(f"fuse_views: expected one of {self.FUSE_CHOICES}, got {fuse_views!r}")
         self.max_steps = int(max_steps)
         super().__init__(**kwargs)
+        can_fuse = (
+            hasattr(self.estimator, "estimate_views")
+            and getattr(self.estimator, "max_query_views", 1) is None
+        )
+        if fuse_views == "all" and not can_fuse:
+            raise ValueError(
+                f"fuse_views: 'all' needs an estimator that fuses several query views "
+                f"(max_query_views None, e.g. query_fusion: mean_var); this {self.estimator_kind} "
+                "estimator takes one"
+            )
+        self.fuse_views = fuse_views == "all" or (fuse_views == "auto" and can_fuse)
+        self._views: list[tuple[View, np.ndarray]] = []
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode (see ``TabletopEnv.reset``); no query view taken yet."""
+        self._views = []
+        return super().reset(seed=seed, options=options)
+
+    def _estimate(self, query: View, T_query_ref: np.ndarray) -> Estimate:
+        if not self.fuse_views:
+            return super()._estimate(query, T_query_ref)
+        views = [*self._views, (query, T_query_ref)]
+        return self.estimator.estimate_views(
+            self._ref_enc, [v for v, _ in views], [T for _, T in views], center=self._center_ref
+        )
+
+    def _on_move(self, res: MoveResult) -> None:
+        if res.baseline_m > MIN_BASELINE_M:  # a view without baseline made no estimate
+            self._views.append((res.query, res.T_query_ref))
+
+    def _get_info(self, res: MoveResult, terms: dict[str, float], travel_m: float | None = None):
+        info = super()._get_info(res, terms, travel_m)
+        n = len(self._views) if self.fuse_views else int(res.baseline_m > MIN_BASELINE_M)
+        # before _on_move (step's reward info) the current view is not in the list yet
+        if self.fuse_views and not any(v is res.query for v, _ in self._views):
+            n += int(res.baseline_m > MIN_BASELINE_M)
+        info["num_views_fused"] = n
+        return info
 
     def _make_action_space(self) -> spaces.Space:
         return spaces.Box(-1.0, 1.0, (4,), np.float32)

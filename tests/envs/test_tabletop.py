@@ -516,3 +516,50 @@ def test_try_displacements_scores_like_step_and_leaves_the_episode_unchanged():
     with pytest.raises(ValueError, match="max_baseline"):
         env.unwrapped.try_displacements(np.array([[1.0, 0.0, 0.0]]))
     env.close()
+
+
+# ----------------------------------------------------------------------------- N views
+
+
+def test_sequential_env_fuses_every_view_taken_so_far():
+    """With an N-view estimator ("mean_var") each estimate fuses all query views so far: the
+    same estimate as ``estimate_views`` over them; "last" and a two-view model use one view."""
+    import torch
+
+    from envs.objects import resolve_object
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+
+    torch.manual_seed(0)
+    obj = resolve_object("mug")
+    cfg = EstimatorConfig.preset("tiny", query_fusion="mean_var", min_mask_pixels=0)
+    model = TwoViewEstimator(cfg, obj).eval()
+    env = TabletopSequentialEnv(estimator=model, scene_config=SceneConfig(width=96, height=72))
+    try:
+        assert env.fuse_views
+        env.reset(seed=5)
+        moves = [[0.5, 0.0, 0.0, -1], [0.0, 0.5, 0.0, -1], [-0.5, 0.2, 0.0, -1]]
+        infos = [env.step(np.array(a, np.float32))[4] for a in moves]
+        assert [i["num_views_fused"] for i in infos] == [1, 2, 3]
+        views = env._views
+        assert len(views) == 3
+        again = model.estimate_views(
+            env._ref_enc, [v for v, _ in views], [T for _, T in views], center=env._center_ref
+        )
+        np.testing.assert_allclose(infos[-1]["T_ref_obj_est"], again.T_ref_obj, atol=1e-6)
+        alone = model.estimate(env._ref_enc, views[-1][0], views[-1][1], center=env._center_ref)
+        assert not np.allclose(alone.T_ref_obj, again.T_ref_obj)
+    finally:
+        env.close()
+    last = TabletopSequentialEnv(
+        estimator=model, fuse_views="last", scene_config=SceneConfig(width=96, height=72)
+    )
+    try:
+        last.reset(seed=5)
+        infos = [last.step(np.array(a, np.float32))[4] for a in moves]
+        assert [i["num_views_fused"] for i in infos] == [1, 1, 1]
+    finally:
+        last.close()
+    with pytest.raises(ValueError, match="fuse_views"):
+        TabletopSequentialEnv(fuse_views="all", **KW)
+    with pytest.raises(ValueError, match="fuse_views"):
+        TabletopSequentialEnv(fuse_views="every", **KW)
