@@ -7,7 +7,7 @@
 Reads the ``per_pair`` records of ``scripts/evaluate_estimator.py`` runs for one method, every
 pair included (a pair with no pose found has confidence 0 and is a failure), fits a monotone
 map from confidence to probability of success on the ``--val`` pairs
-(``estimator.evaluation.calibration``) and prints the expected calibration error (ECE,
+(``estimator.calibration``) and prints the expected calibration error (ECE,
 equal-width bins) of the raw and the calibrated confidence on the validation and the test
 pairs, each with a 95 % bootstrap interval resampling whole groups (the records' ``group``:
 scenes), and whether the test ECE meets the target (issue 18: ECE <= 0.05).
@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from estimator.evaluation.calibration import (
+from estimator.calibration import (
     KINDS,
     Calibration,
     ReliabilityBins,
@@ -63,8 +63,13 @@ class Scores(NamedTuple):
     found: int
 
 
-def load_scores(paths: list[str], method: str, arg: str) -> Scores:
-    """The pairs of ``method`` in the results files ``paths`` (ValueError naming ``arg``)."""
+def load_scores(paths: list[str], method: str | list[str], arg: str) -> Scores:
+    """The pairs of ``method`` (one name or several, pooled) in the results files ``paths``.
+
+    Raises:
+        ValueError: naming ``arg``, on a missing or malformed file or an absent method.
+    """
+    methods = [method] if isinstance(method, str) else list(method)
     conf, succ, groups, found = [], [], [], 0
     for path in paths:
         if not Path(path).is_file():
@@ -73,10 +78,11 @@ def load_scores(paths: list[str], method: str, arg: str) -> Scores:
             per_pair = json.loads(Path(path).read_text())["per_pair"]
         except (json.JSONDecodeError, KeyError, TypeError) as e:
             raise ValueError(f"{arg}: {path} is not a results.json with per_pair ({e})") from None
-        rows = [r for r in per_pair if r.get("method") == method]
-        if not rows:
-            present = sorted({str(r.get("method")) for r in per_pair})
-            raise ValueError(f"{arg}: {path} has no pairs of method {method!r}; it has {present}")
+        present = sorted({str(r.get("method")) for r in per_pair})
+        for m in methods:
+            if m not in present:
+                raise ValueError(f"{arg}: {path} has no pairs of method {m!r}; it has {present}")
+        rows = [r for r in per_pair if r.get("method") in methods]
         for r in rows:
             c = r.get("confidence")
             if not r.get("found"):  # not found: confidence 0, a failure
@@ -153,7 +159,7 @@ def plot_reliability(
 def markdown(rows: list[dict], cal: Calibration, args: argparse.Namespace, met: bool) -> str:
     """The table of ECE raw and calibrated on each set, with a note on how it was measured."""
     lines = [
-        f"Confidence calibration of `{args.method}` ({cal.kind}, fitted on the val pairs)",
+        f"Confidence calibration of `{' '.join(args.method)}` ({cal.kind}, fitted on val pairs)",
         "",
         "| pairs from | pairs | found | groups | accuracy (%) | mean confidence raw / "
         "calibrated (%) | ECE raw (%) | ECE calibrated (%) |",
@@ -183,7 +189,20 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--val", nargs="+", required=True, help="results.json to fit the map on")
     p.add_argument("--test", nargs="+", required=True, help="results.json to report on")
-    p.add_argument("--method", default="ours", help="the method whose confidence is calibrated")
+    p.add_argument(
+        "--method",
+        nargs="+",
+        default=["ours"],
+        help="the method whose confidence is calibrated (several: their pairs pooled, e.g. "
+        "nview_k1 nview_k2 nview_k3 of scripts/evaluate_views.py)",
+    )
+    p.add_argument(
+        "--apply-to",
+        default=None,
+        help="an estimator file (uncalibrated: the one the --val results came from) to store "
+        "the fitted map in; with --save-as",
+    )
+    p.add_argument("--save-as", default=None, help="where the calibrated estimator is written")
     p.add_argument("--kind", choices=KINDS, default="isotonic", help="the calibration map")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--num-bins", type=int, default=10, help="equal-width ECE bins")
@@ -194,6 +213,22 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--num-bins: expected a positive integer, got {args.num_bins}")
     if args.n_boot < 1:
         p.error(f"--n-boot: expected a positive integer, got {args.n_boot}")
+    if (args.apply_to is None) != (args.save_as is None):
+        p.error("--apply-to, --save-as: give both (the estimator and where to write it) or none")
+    model = None
+    if args.apply_to is not None:
+        from estimator.loading import load_estimator
+
+        if not Path(args.apply_to).is_file():
+            p.error(f"--apply-to: no file {args.apply_to}")
+        model = load_estimator(args.apply_to)
+        if not hasattr(model, "set_confidence_calibration"):
+            p.error(f"--apply-to: {args.apply_to} is not a TwoViewEstimator file")
+        if model.confidence_calibration is not None:
+            p.error(
+                f"--apply-to: {args.apply_to} is already calibrated; fit on the raw model's "
+                "results and apply to the raw model"
+            )
     try:
         val = load_scores(args.val, args.method, "--val")
         test = load_scores(args.test, args.method, "--test")
@@ -223,7 +258,7 @@ def main(argv: list[str] | None = None) -> None:
     print(text, end="")
 
     record = {
-        "method": args.method,
+        "method": " ".join(args.method),
         "calibration": cal.to_dict(),
         "num_bins": args.num_bins,
         "n_boot": args.n_boot,
@@ -248,7 +283,7 @@ def main(argv: list[str] | None = None) -> None:
     atomic_write_json(out / "calibration.json", jsonable(record))
     raw_c, cal_c = test.confidence, cal.apply(test.confidence)
     title = (
-        f"{args.method}, test pairs: ECE raw {100 * rows[-1]['raw'].value:.1f} %, "
+        f"{' '.join(args.method)}, test pairs: ECE raw {100 * rows[-1]['raw'].value:.1f} %, "
         f"{cal.kind} {100 * rows[-1]['calibrated'].value:.1f} %"
     )
     plot_reliability(
@@ -256,6 +291,9 @@ def main(argv: list[str] | None = None) -> None:
         out / "reliability.png", title,
     )  # fmt: skip
     atomic_write_text(out / "calibration.md", text)
+    if model is not None:
+        model.set_confidence_calibration(cal).save(args.save_as)
+        print(f"wrote {args.save_as} (confidence calibrated: {cal.kind})")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ PURE_MODULES = (
     "estimator.types",
     "estimator.volume",
     "estimator.evaluation.intervals",
-    "estimator.evaluation.calibration",
+    "estimator.calibration",
     "estimator.analytic",
     "estimator.bop",
     "envs.camera",

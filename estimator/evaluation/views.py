@@ -6,7 +6,7 @@ queries for every K, so ``K = 3`` against ``K = 2`` is a paired comparison on th
 scenes. Each model encodes the reference once (its own localisation, as at test time) and
 estimates from the first K queries (``estimate_views``); a two-view model (``max_query_views
 == 1``) runs at K = 1 only. The records have the fields of ``results.json``'s ``per_pair``
-that :mod:`estimator.evaluation.calibration` and the intervals read (method ``<name>_k<K>``).
+that :mod:`estimator.calibration` and the intervals read (method ``<name>_k<K>``).
 """
 
 from __future__ import annotations

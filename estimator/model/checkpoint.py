@@ -7,7 +7,10 @@ The file holds only tensors, ints, floats, bools, strings, lists and dicts, so
 * ``config``: ``EstimatorConfig.to_dict()``;
 * ``state_dict``: the module's weights and buffers (CPU);
 * ``object``: name, obj_id, keypoints (N, 3), points (at most 2000, (M, 3)), diameter,
-  symmetries (S, 4, 4) (metres, object frame) and is_symmetric.
+  symmetries (S, 4, 4) (metres, object frame) and is_symmetric;
+* ``confidence_calibration`` (optional): ``Calibration.to_dict()`` of the map from the raw
+  confidence to the probability of success, fitted on validation pairs
+  (``scripts/calibrate_confidence.py``); absent: the raw confidence.
 
 It is written atomically (``estimator.io.atomic_write``) and, when the folder's manifest lists
 it, checked against its recorded SHA-256 before loading (``estimator.manifest.verify``).
@@ -23,6 +26,7 @@ import numpy as np
 import torch
 
 from estimator import manifest
+from estimator.calibration import Calibration
 from estimator.io import atomic_write
 from estimator.model.config import EstimatorConfig
 from estimator.model.records import StoredObject
@@ -67,6 +71,8 @@ def save(model: TwoViewEstimator, path: str | os.PathLike) -> None:
             "is_symmetric": bool(obj.is_symmetric),
         },
     }
+    if model.confidence_calibration is not None:
+        payload["confidence_calibration"] = model.confidence_calibration.to_dict()
     atomic_write(path, lambda f: torch.save(payload, f))
 
 
@@ -150,5 +156,11 @@ def from_payload(
         )
     model = cls(config, object_model)
     model.load_state_dict(ckpt["state_dict"])
+    if ckpt.get("confidence_calibration") is not None:
+        try:
+            cal = Calibration.from_dict(ckpt["confidence_calibration"])
+        except (TypeError, ValueError, KeyError) as e:
+            raise ValueError(f"path: bad confidence_calibration in {source}: {e}") from e
+        model.set_confidence_calibration(cal)
     model.to(map_location)
     return model.eval()

@@ -304,6 +304,8 @@ def estimate_views(
             r.features, q.features, t(r.K), t(T), t(ref.center_ref), t(q.K), extra=extra
         )
         conf = float(confidence(model, out)[0])
+    if model.confidence_calibration is not None:  # the probability of success
+        conf = float(model.confidence_calibration.apply([conf])[0])
     level = out.fine if out.fine is not None else out.coarse
     T = out.T_ref_obj[0].double().cpu().numpy()
     kp = level.keypoints[0].double().cpu().numpy()

@@ -33,6 +33,7 @@ from torch import nn
 
 from estimator import geometry, keypoints, solver, volume
 from estimator import precision as precision_lib
+from estimator.calibration import Calibration
 from estimator.features import FeatureNet, ViewFeatures
 from estimator.model import checkpoint, inference, losses
 from estimator.model.config import EstimatorConfig
@@ -106,6 +107,9 @@ class TwoViewEstimator(nn.Module):
         for head in (self.coarse_head, self.fine_head):  # NDHWC: oneDNN's layout, no reorders
             if head is not None:
                 head.to(memory_format=torch.channels_last_3d)
+        self.confidence_calibration: Calibration | None = None
+        """The map from the raw confidence to the probability of success that
+        ``Estimate.confidence`` reports (:meth:`set_confidence_calibration`); None: raw."""
         self.precision_request = "auto"
         """``"auto"``, ``"bf16"`` or ``"fp32"`` (a run-time setting, not saved with the weights)."""
         self._fused = FusedCache()  # bf16 inference copies (BatchNorm folded), see model.fused
@@ -473,8 +477,29 @@ class TwoViewEstimator(nn.Module):
         return inference.encode_view(self, rgb)
 
     def confidence(self, out: EstimatorOutput) -> torch.Tensor:
-        """(B,) confidences in [0, 1] (see :func:`estimator.model.inference.confidence`)."""
+        """(B,) raw confidences in [0, 1] (:func:`estimator.model.inference.confidence`).
+
+        ``Estimate.confidence`` is this through :attr:`confidence_calibration` when set.
+        """
         return inference.confidence(self, out)
+
+    def set_confidence_calibration(self, calibration: Calibration | None) -> TwoViewEstimator:
+        """Report calibrated confidences (``estimator.calibration``), saved with the weights.
+
+        Args:
+            calibration: a map fitted on validation pairs (``fit_calibration``), or None for
+                the raw confidence (:meth:`confidence`).
+
+        Returns:
+            self.
+        """
+        if calibration is not None and not isinstance(calibration, Calibration):
+            raise ValueError(
+                f"calibration: expected an estimator.calibration.Calibration or None, got "
+                f"{type(calibration).__name__}"
+            )
+        self.confidence_calibration = calibration
+        return self
 
     @property
     def roi_spec(self) -> RoiSpec:

@@ -1,4 +1,4 @@
-"""estimator.evaluation.calibration and scripts/calibrate_confidence.py (issue 18)."""
+"""estimator.calibration and scripts/calibrate_confidence.py (issue 18)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimator.evaluation.calibration import (
+from estimator.calibration import (
     Calibration,
     ece_interval,
     expected_calibration_error,
@@ -261,3 +261,44 @@ def test_script_bad_arguments(tmp_path, capsys):
                   "--method", "monocular", "--out", str(tmp_path / "o")])  # fmt: skip
     assert "--test: no file" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_script_stores_the_map_in_an_estimator_which_reports_it(tmp_path):
+    """--apply-to/--save-as: the saved model's Estimate.confidence is the map of the raw one;
+    the map survives save/load; an already calibrated model is refused."""
+    import torch
+    import trimesh
+
+    from estimator.model import EstimatorConfig, TwoViewEstimator
+    from estimator.objects import ObjectModel
+
+    mod = _script()
+    val = _results(tmp_path / "val.json", 5, 0, 3.0, methods=("a", "b"))
+    torch.manual_seed(0)
+    box = ObjectModel.from_mesh(trimesh.creation.box(extents=(0.08, 0.06, 0.04)), name="box")
+    raw = TwoViewEstimator(EstimatorConfig.preset("tiny", min_mask_pixels=0), box)
+    raw.save(tmp_path / "raw.pt")
+    argv = ["--val", str(val), "--test", str(val), "--method", "a", "b", "--out",
+            str(tmp_path / "cal"), "--n-boot", "20", "--apply-to", str(tmp_path / "raw.pt"),
+            "--save-as", str(tmp_path / "calibrated.pt")]  # fmt: skip
+    mod.main(argv)
+    rec = json.loads((tmp_path / "cal" / "calibration.json").read_text())
+    assert rec["ece"]["val"]["pairs"] == 2 * 100  # both methods' pairs pooled
+    model = TwoViewEstimator.load(tmp_path / "calibrated.pt")
+    cal = Calibration.from_dict(rec["calibration"])
+    assert model.confidence_calibration == cal
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
+    T = np.eye(4)
+    T[0, 3] = 0.1
+    center = np.array([0.0, 0.0, 0.6])
+    e_raw = raw.eval().predict(img, img, K, T, center)
+    e_cal = model.predict(img, img, K, T, center)
+    np.testing.assert_allclose(e_cal.T_ref_obj, e_raw.T_ref_obj)
+    assert e_cal.confidence == pytest.approx(float(cal.apply([e_raw.confidence])[0]))
+    with pytest.raises(SystemExit):
+        mod.main([*argv[:-4], "--apply-to", str(tmp_path / "calibrated.pt"), "--save-as",
+                  str(tmp_path / "x.pt")])  # fmt: skip
+    with pytest.raises(ValueError, match="calibration"):
+        raw.set_confidence_calibration({"kind": "platt"})

@@ -17,11 +17,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from estimator.evaluation.intervals import Interval
+if TYPE_CHECKING:  # the model imports this module; the evaluation package imports the model
+    from estimator.evaluation.intervals import Interval
+
 
 __all__ = [
     "KINDS",
@@ -176,6 +178,8 @@ def ece_interval(
     Returns:
         Interval(value=ECE, low, high, n=N, groups=G).
     """
+    from estimator.evaluation.intervals import Interval
+
     c, s = _check_scores(confidence, success)
     num_bins = _check_num_bins(num_bins)
     keys = np.asarray([str(g) for g in (range(c.size) if groups is None else groups)])
