@@ -5,6 +5,7 @@
 #   .venv/bin/python scripts/render_dataset.py --out data/mug-wild --object mug --split train --scenes 600 --views 10 --env-move-prob 0.25 --lookalikes 1 --min-visib 0.05
 #   .venv/bin/python scripts/render_dataset.py --out data/mug-wild --object mug --split train_occluded --occluded --seed 500000 --scenes 200 --views 10 --env-move-prob 0.25 --lookalikes 1
 #   .venv/bin/python scripts/render_dataset.py --out data/mug-wild --object mug --split val --seed 700000 --scenes 20 --views 10 --env-move-prob 0
+#   .venv/bin/python scripts/render_dataset.py --out data/mug-wild --object mug --split val_occluded --occluded --seed 800000 --scenes 30 --views 10 --env-move-prob 0   (issue 18: calibration; not used in training)
 # Train (resumable; a killed run loses at most ckpt_every steps):
 #   .venv/bin/python scripts/train_estimator.py --config configs/estimator_fast.yaml [--resume]
 # bf16 on the CPU's AMX units, batch 4, 1 torch thread: ~0.45-0.55 s per step, so 8000 steps take
