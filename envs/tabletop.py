@@ -495,12 +495,30 @@ class TabletopEnv(gym.Env):
             self.min_camera_distance,
         )  # fmt: skip
 
-    def _move(self, displacement_ref: np.ndarray) -> MoveResult:
-        eye = self._camera_position(displacement_ref)
+    def render_move(self, displacement_ref: np.ndarray) -> tuple[View, np.ndarray, np.ndarray]:
+        """The query view a displacement gives now, without taking the move.
+
+        The view carries the GROUND TRUTH (its pose and masks): for scoring tools such as
+        ``agents.sequential_replay``, never for an agent.
+
+        Args:
+            displacement_ref: (3,) displacement from the reference camera centre, reference
+                camera frame, metres (moved above the table and off the target as ``step``).
+
+        Returns:
+            (query view, T_query_ref (4, 4), the camera centre in the world (3,), metres).
+        """
+        if self._ref is None:
+            raise RuntimeError("render_move() called before reset()")
+        eye = self._camera_position(np.asarray(displacement_ref, np.float64))
         T_world_query = look_at(eye, self._center_world)
         query = self.scene.render(T_world_query, with_depth=False, with_masks=True)
+        T_query_ref = relative_pose(query.T_cam_world, self._ref.T_cam_world)
+        return query, T_query_ref, eye
+
+    def _move(self, displacement_ref: np.ndarray) -> MoveResult:
+        query, T_query_ref, eye = self.render_move(displacement_ref)
         ref = self._ref
-        T_query_ref = relative_pose(query.T_cam_world, ref.T_cam_world)
         disp_used = transform_points(invert_transform(self._T_world_ref), eye[None])[0]
         baseline = float(np.linalg.norm(disp_used))
         travel = float(np.linalg.norm(eye - self._position_world))

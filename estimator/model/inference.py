@@ -46,6 +46,7 @@ __all__ = [
     "encode_reference",
     "encode_view",
     "estimate",
+    "estimate_encoded",
     "estimate_views",
     "localise",
     "predict",
@@ -287,9 +288,40 @@ def estimate_views(
     if ref.features is None:
         return _not_found(model, ref.center_ref)
     encoded = [(encode_query(model, ref, q, T), T) for q, T in zip(queries, poses, strict=True)]
+    return estimate_encoded(model, ref, encoded)
+
+
+def estimate_encoded(
+    model: TwoViewEstimator,
+    ref: Reference,
+    encoded: Sequence[tuple[RoiView | None, np.ndarray]],
+) -> Estimate:
+    """The pose from an encoded reference and already encoded query views.
+
+    What :func:`estimate_views` does after :func:`encode_query`: a tool that scores many
+    subsets of the same views (``agents.sequential_replay``) encodes each view once. The
+    inputs are not checked again (use :func:`estimate_views` for that).
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference` (the centre the queries were cut around).
+        encoded: ``(encode_query(...), T_query_ref (4, 4))`` per query; a None crop (the
+            centre behind that camera) is left out.
+
+    Returns:
+        Estimate (see :func:`estimate`).
+    """
+    if ref.features is None:
+        return _not_found(model, ref.center_ref)
     encoded = [(q, T) for q, T in encoded if q is not None]
     if not encoded:
         return _not_found(model, ref.center_ref)
+    limit = model.max_query_views
+    if limit is not None and len(encoded) > limit:
+        raise ValueError(
+            f"encoded: this model fuses at most {limit} query view (query_fusion="
+            f"{model.config.query_fusion!r}), got {len(encoded)}"
+        )
     dev = _device(model)
 
     def t(x: np.ndarray) -> torch.Tensor:

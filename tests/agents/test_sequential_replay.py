@@ -1,0 +1,97 @@
+"""agents.sequential_replay: subsets scored once replay the live sequential env exactly."""
+
+import numpy as np
+import pytest
+import torch
+
+from agents.sequential_replay import (
+    SequentialReplayEnv,
+    SubsetRecord,
+    play,
+    score_subsets,
+    subset_key,
+)
+from envs.objects import resolve_object
+from envs.scene import SceneConfig
+from envs.variants import TabletopSequentialEnv
+from estimator.model import EstimatorConfig, TwoViewEstimator
+
+CANDIDATES = np.array([[0.1, 0.0, 0.0], [0.0, -0.1, 0.0], [-0.2, 0.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    cfg = EstimatorConfig.preset("tiny", query_fusion="mean_var", min_mask_pixels=0)
+    return TwoViewEstimator(cfg, resolve_object("mug")).eval()
+
+
+@pytest.fixture(scope="module")
+def live(model):
+    env = TabletopSequentialEnv(
+        estimator=model, max_steps=2, scene_config=SceneConfig(width=96, height=72)
+    )
+    yield env
+    env.close()
+
+
+def _live_rollout(env, seed, actions):
+    env.reset(seed=seed)
+    out = []
+    for a in actions:
+        act = np.append(CANDIDATES[a] / env.max_baseline, -1.0).astype(np.float32)
+        obs, r, term, trunc, info = env.step(act)
+        out.append((obs["state"], r, info))
+    return out
+
+
+def test_replay_equals_the_live_env_in_any_order(live):
+    rec = score_subsets(live, 77, CANDIDATES, max_views=2)
+    assert set(rec.scores) == {"0", "1", "2", "0,1", "0,2", "1,2"}
+    replay = SequentialReplayEnv([rec], max_moves=2, move_cost=live.move_cost, sequential=True)
+    for actions in ([2, 0], [0, 2], [1, 1]):
+        want = _live_rollout(live, 77, actions)
+        obs, _ = replay.reset(seed=0)
+        for a, (state, r, info) in zip(actions, want, strict=True):
+            obs, r2, term, trunc, info2 = replay.step(a)
+            assert r2 == pytest.approx(r, abs=1e-5)
+            assert info2["add_or_add_s"] == pytest.approx(info["add_or_add_s"], abs=1e-6)
+            assert info2["travel_m"] == pytest.approx(info["travel_m"], abs=1e-6)
+            np.testing.assert_allclose(obs, state, atol=1e-5)
+        assert trunc and not term
+    # the fused estimate depends on the set of views, not their order
+    a, b = _live_rollout(live, 77, [2, 0]), _live_rollout(live, 77, [0, 2])
+    assert a[-1][2]["add_or_add_s"] == pytest.approx(b[-1][2]["add_or_add_s"], abs=1e-6)
+
+
+def test_stop_and_json_round_trip_and_play(live):
+    rec = score_subsets(live, 78, CANDIDATES, max_views=2)
+    again = SubsetRecord.from_json(rec.to_json())
+    assert again.scores.keys() == rec.scores.keys()
+    np.testing.assert_allclose(again.eyes_world, rec.eyes_world)
+    env = SequentialReplayEnv([again, rec], max_moves=2, sequential=True)
+    obs, _ = env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(3)  # stop before any view: no estimate, return 0
+    assert term and r == 0.0 and info["num_views_fused"] == 0
+    env.reset(seed=0)
+    _, r1, *_ = env.step(0)
+    _, r_stop, term, *_ = env.step(3)
+    assert term and r_stop == 0.0
+    res = play(env, lambda obs, t: 0 if t == 0 else 3, 2)
+    np.testing.assert_allclose(res["moves"], [1, 1])
+    assert res["return"][0] == pytest.approx(r1)
+    with pytest.raises(ValueError, match="action"):
+        env.step(9)
+    with pytest.raises(ValueError, match="max_moves"):
+        SequentialReplayEnv([rec], max_moves=3)
+    assert subset_key([2, 0, 2]) == "0,2"
+
+
+def test_a_two_view_estimator_is_refused():
+    env = TabletopSequentialEnv(estimator="analytic", scene_config=SceneConfig(width=96, height=72))
+    try:
+        with pytest.raises(ValueError, match="N-view"):
+            score_subsets(env, 1, CANDIDATES)
+    finally:
+        env.close()
