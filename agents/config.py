@@ -114,7 +114,9 @@ class RunSettings:
     replay_data: str | None = None
     """A ``run_scoring`` cache of training episodes with every candidate scored and the reset
     observations kept (``scripts/train_scorer.py --data``): train on them replayed
-    (``agents.replay.ReplayDiscreteEnv``, ``TabletopDiscrete-v0`` only) instead of the live
+    (``agents.replay.ReplayDiscreteEnv`` for ``TabletopDiscrete-v0``; for
+    ``TabletopSequential-v0`` a ``scripts/score_subsets.py`` file replayed by
+    ``agents.sequential_replay.SequentialReplayEnv``) instead of the live
     env, evaluating on the ``replay_held_out`` share of them. None: the live env."""
     replay_held_out: float = 0.2
     """Share of ``replay_data``'s episodes held out for evaluation (model selection)."""
@@ -156,8 +158,10 @@ class RunSettings:
         if isinstance(self.policy_kwargs.get("features_extractor_class"), str):
             _import_class(self.policy_kwargs["features_extractor_class"])  # fails here, not later
         if self.replay_data is not None:
-            if self.env_id != "StereoPose/TabletopDiscrete-v0":
-                raise ValueError(f"replay_data: replays StereoPose/TabletopDiscrete-v0 episodes, "
+            replayable = ("StereoPose/TabletopDiscrete-v0", "StereoPose/TabletopSequential-v0")
+            if self.env_id not in replayable:
+                raise ValueError(f"replay_data: replays {' or '.join(replayable)} episodes "
+                                 f"(scripts/train_scorer.py, scripts/score_subsets.py), "
                                  f"not {self.env_id!r}")  # fmt: skip
             if not 0 < self.replay_held_out < 1:
                 raise ValueError(f"replay_held_out: expected a share in (0, 1), got "

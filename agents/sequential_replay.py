@@ -28,7 +28,14 @@ from gymnasium import spaces
 from estimator.geometry import invert_transform, transform_points
 from estimator.model.inference import estimate_encoded
 
-__all__ = ["SequentialReplayEnv", "SubsetRecord", "play", "score_subsets", "subset_key"]
+__all__ = [
+    "SequentialReplayEnv",
+    "SubsetRecord",
+    "load_subsets",
+    "play",
+    "score_subsets",
+    "subset_key",
+]
 
 SPREAD_CAP_M = 1.0
 """As the live env: keypoint spreads in the observation are capped at this."""
@@ -294,3 +301,57 @@ def play(env: SequentialReplayEnv, policy: Any, n_episodes: int) -> dict[str, np
         for k, v in (("return", ret), ("success", ok), ("travel_m", travel), ("moves", moves)):
             out[k].append(float(v))
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def load_subsets(
+    path: str, env_kwargs: dict[str, Any] | None = None
+) -> tuple[list[SubsetRecord], dict[str, Any]]:
+    """The records and meta of a ``scripts/score_subsets.py`` file.
+
+    Args:
+        path: the JSON file.
+        env_kwargs: the env settings a run uses (with ``estimator``); when given, they must
+            be the file's (same settings, the same estimator file by its SHA-256).
+
+    Returns:
+        (records, meta).
+
+    Raises:
+        ValueError: on a missing or malformed file, or other settings.
+    """
+    import json
+    from pathlib import Path
+
+    from estimator.io import sha256_file
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"replay_data: no file {p}")
+    try:
+        d = json.loads(p.read_text())
+        meta, records = d["meta"], [SubsetRecord.from_json(e) for e in d["episodes"]]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"replay_data: {p} is not a score_subsets.py file ({e})") from None
+    if env_kwargs is not None:
+        kw = {k: v for k, v in env_kwargs.items() if k != "estimator"}
+        if _plain(kw) != _plain(meta["env_kwargs"]):
+            raise ValueError(
+                f"replay_data: {p} was scored with env settings {meta['env_kwargs']}, not {kw}"
+            )
+        est = env_kwargs.get("estimator")
+        if not (isinstance(est, str) and Path(est).is_file()) or (
+            sha256_file(est) != meta["estimator_sha256"]
+        ):
+            raise ValueError(
+                f"replay_data: {p} was scored with the estimator {meta['estimator']} "
+                f"(sha256 {meta['estimator_sha256'][:12]}), not {est!r}"
+            )
+    return records, meta
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in sorted(v.items())}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v

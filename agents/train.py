@@ -192,6 +192,8 @@ def replay_envs(
     from agents.episode_scoring import load_scored
     from agents.replay import ReplayDiscreteEnv, split_records
 
+    if config.env_id == "StereoPose/TabletopSequential-v0":
+        return _sequential_replay_envs(config, env_kwargs, Path(run_dir), seed, append)
     records, moves = load_scored(config.replay_data, env_kwargs)
     train_recs, held = split_records(records, config.replay_held_out, seed=config.seed)
     if config.n_eval_episodes > len(held):
@@ -217,6 +219,44 @@ def replay_envs(
         return make
 
     run_dir = Path(run_dir)
+    env = DummyVecEnv([thunk(train_recs, run_dir / "monitor", r, False)
+                       for r in range(config.n_envs)])  # fmt: skip
+    env.seed(seed)
+    eval_env = DummyVecEnv([thunk(held, run_dir / "eval", 0, True)])
+    eval_env.seed(config.eval_seed)
+    return env, eval_env
+
+
+def _sequential_replay_envs(
+    config: RunSettings, env_kwargs: dict[str, Any], run_dir: Path, seed: int, append: bool
+) -> tuple[DummyVecEnv, DummyVecEnv]:
+    """``replay_envs`` for ``TabletopSequential-v0``: ``agents.sequential_replay`` records."""
+    from agents.replay import split_records
+    from agents.sequential_replay import SequentialReplayEnv, load_subsets
+
+    records, meta = load_subsets(config.replay_data, env_kwargs)
+    train_recs, held = split_records(records, config.replay_held_out, seed=config.seed)
+    if config.n_eval_episodes > len(held):
+        raise ValueError(f"n_eval_episodes: expected <= the {len(held)} held-out episodes of "
+                         f"{config.replay_data}, got {config.n_eval_episodes}")  # fmt: skip
+    settings = {
+        "max_moves": int(meta["max_views"]),
+        "move_cost": float(env_kwargs.get("move_cost", 0.1)),
+        "dense_cap": float(env_kwargs.get("dense_cap", 1.0)),
+    }
+
+    def thunk(recs: list, folder: Path, rank: int, sequential: bool):
+        def make():
+            folder.mkdir(parents=True, exist_ok=True)
+            name = folder / str(rank)
+            override = not (append and Path(f"{name}.{Monitor.EXT}").exists())
+            env = SequentialReplayEnv(recs, sequential=sequential, **settings)
+            env.action_space.seed(config.seed + rank)
+            return Monitor(env, filename=str(name), info_keywords=REPLAY_INFO_KEYWORDS,
+                           override_existing=override)  # fmt: skip
+
+        return make
+
     env = DummyVecEnv([thunk(train_recs, run_dir / "monitor", r, False)
                        for r in range(config.n_envs)])  # fmt: skip
     env.seed(seed)

@@ -95,3 +95,43 @@ def test_a_two_view_estimator_is_refused():
             score_subsets(env, 1, CANDIDATES)
     finally:
         env.close()
+
+
+def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_path):
+    """scripts/score_subsets.py writes a file agents.train replays for TabletopSequential-v0
+    (settings and estimator checked); PPO trains and resumes on it."""
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.config import config_from_dict
+    from agents.sequential_replay import load_subsets
+    from agents.train import train
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    import score_subsets
+
+    est = tmp_path / "nview.pt"
+    model.save(est)
+    data = tmp_path / "subsets.json"
+    argv = ["--estimator", str(est), "--candidates", "left-10cm", "right-10cm", "up-10cm",
+            "--max-views", "2", "--split", "train", "--episodes", "3",
+            "--out", str(data)]  # fmt: skip
+    assert score_subsets.main(argv) == 0
+    records, meta = load_subsets(str(data), {"estimator": str(est)})
+    assert len(records) == 3 and records[0].seed == 600_000 and meta["max_views"] == 2
+    with pytest.raises(ValueError, match="env settings"):
+        load_subsets(str(data), {"estimator": str(est), "move_cost": 0.5})
+    doc = {"StereoPose/TabletopSequential-v0": {
+        "algo": "PPO", "env_kwargs": {"estimator": str(est)}, "replay_data": str(data),
+        "replay_held_out": 0.34, "policy": "MlpPolicy", "n_envs": 2, "n_timesteps": 32,
+        "n_steps": 8, "batch_size": 8, "n_epochs": 1, "eval_freq": 16, "n_eval_episodes": 1,
+        "checkpoint_freq": 16, "policy_kwargs": {"net_arch": [16]}}}  # fmt: skip
+    cfg = config_from_dict(doc)
+    result = train(cfg, tmp_path / "run", vec_cls=DummyVecEnv, progress_bar=False)
+    assert result.num_timesteps == 32
+    longer = dataclasses.replace(cfg, n_timesteps=48)
+    resumed = train(longer, tmp_path / "run", resume=True, vec_cls=DummyVecEnv, progress_bar=False)
+    assert resumed.num_timesteps == 48
