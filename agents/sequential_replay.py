@@ -31,7 +31,10 @@ from estimator.model.inference import estimate_encoded
 __all__ = [
     "SequentialReplayEnv",
     "SubsetRecord",
+    "all_patterns",
     "load_subsets",
+    "oracle_returns",
+    "pattern_policy",
     "play",
     "score_subsets",
     "subset_key",
@@ -355,3 +358,48 @@ def _plain(v: Any) -> Any:
     if isinstance(v, (list, tuple)):
         return [_plain(x) for x in v]
     return v
+
+
+def pattern_policy(pattern: Sequence[int], num_candidates: int, threshold: float | None = None):
+    """A ``play`` policy: the candidates of ``pattern`` in order, then stop.
+
+    Args:
+        pattern: candidate indices.
+        num_candidates: C (the stop action).
+        threshold: stop as soon as the estimate's confidence (``state[4]``) exceeds it (the
+            confidence-stop rule); None: the whole pattern.
+    """
+    pattern = [int(i) for i in pattern]
+    if not pattern or not all(0 <= i < num_candidates for i in pattern):
+        raise ValueError(f"pattern: expected candidate indices in 0..{num_candidates - 1}")
+
+    def policy(state: np.ndarray, t: int) -> int:
+        if t >= len(pattern):
+            return num_candidates
+        if threshold is not None and t > 0 and state[4] > threshold:
+            return num_candidates
+        return pattern[t]
+
+    return policy
+
+
+def all_patterns(num_candidates: int, max_moves: int) -> list[tuple[int, ...]]:
+    """Every ordered sequence of distinct candidates, 1 to ``max_moves`` long."""
+    return [
+        p for k in range(1, max_moves + 1) for p in itertools.permutations(range(num_candidates), k)
+    ]
+
+
+def oracle_returns(env: SequentialReplayEnv, n_episodes: int) -> np.ndarray:
+    """(E,) the best return over every pattern of each record (GROUND TRUTH).
+
+    An upper bound of the policies that take distinct candidates, then stop.
+    """
+    out = []
+    for rec in env.records[:n_episodes]:
+        one = SequentialReplayEnv([rec], env.max_moves, env.move_cost, env.dense_cap, True)
+        best = -np.inf
+        for p in all_patterns(env.num_candidates, env.max_moves):
+            best = max(best, play(one, pattern_policy(p, env.num_candidates), 1)["return"][0])
+        out.append(best)
+    return np.asarray(out)

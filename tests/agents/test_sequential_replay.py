@@ -135,3 +135,17 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     longer = dataclasses.replace(cfg, n_timesteps=48)
     resumed = train(longer, tmp_path / "run", resume=True, vec_cls=DummyVecEnv, progress_bar=False)
     assert resumed.num_timesteps == 48
+    # the protocol on validation and test episodes, the trained policy among its rows
+    import sequential_protocol
+
+    files = {}
+    for split in ("val", "test"):
+        files[split] = tmp_path / f"{split}.json"
+        split_argv = [*argv[:8], "--split", split, "--episodes", "2", "--out", str(files[split])]
+        assert score_subsets.main(split_argv) == 0
+    out = tmp_path / "proto"
+    assert sequential_protocol.main(["--val", str(files["val"]), "--test", str(files["test"]),
+                                     "--ppo", str(result.model_path), "--max-moves", "2",
+                                     "--out", str(out)]) == 0  # fmt: skip
+    text = (out / "protocol.md").read_text()
+    assert "best fixed pattern" in text and "PPO" in text and "oracle" in text

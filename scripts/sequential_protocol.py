@@ -1,0 +1,133 @@
+"""The sequential protocol (issue 18): fixed patterns, the stop rule, learned policies.
+
+On replayed episodes: chosen on validation seeds, compared on test seeds.
+
+    python scripts/sequential_protocol.py --val results/subsets/mug-val.json \
+        --test results/subsets/mug-test.json --ppo runs/ppo-sequential/best_model.zip \
+        --max-moves 3 --out results/sequential-protocol
+
+The files are ``scripts/score_subsets.py``'s (the same candidates and settings). On the
+validation episodes: the best fixed pattern (every ordered sequence of distinct candidates,
+1 to ``--max-moves`` long) overall and for each length, and the best (pattern, threshold) of
+the confidence-stop rule (``agents.sequential_replay.pattern_policy``); on the test episodes
+every row with 95 % bootstrap intervals over episodes, paired against the best fixed pattern
+and (learned policies) against the stop rule; the oracle (each episode's best pattern, by
+the ground truth) bounds them. Writes ``protocol.json`` and ``protocol.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--val", required=True)
+    p.add_argument("--test", required=True)
+    p.add_argument("--ppo", nargs="*", default=[], help="SB3 PPO zips trained on the replay")
+    p.add_argument("--max-moves", type=int, default=3)
+    p.add_argument("--move-cost", type=float, default=0.1)
+    p.add_argument("--out", required=True)
+    a = p.parse_args(argv)
+    from agents.sequential_replay import (
+        SequentialReplayEnv,
+        all_patterns,
+        load_subsets,
+        oracle_returns,
+        pattern_policy,
+        play,
+    )
+    from estimator.evaluation.intervals import bootstrap_mean, paired_difference
+    from estimator.io import atomic_write_json, atomic_write_text, ensure_writable_dir
+
+    out = ensure_writable_dir(Path(a.out), "--out")
+    try:
+        val_recs, val_meta = load_subsets(a.val)
+        test_recs, test_meta = load_subsets(a.test)
+    except ValueError as e:
+        p.error(str(e))
+    same = ("env_kwargs", "estimator_sha256", "candidates", "max_views")
+    if any(val_meta[k] != test_meta[k] for k in same):
+        p.error("--val, --test: scored with other settings, estimator or candidates")
+    names = val_meta["candidates"]
+    C = len(names)
+
+    def env(recs):
+        return SequentialReplayEnv(recs, a.max_moves, a.move_cost, sequential=True)
+
+    val_env, test_env = env(val_recs), env(test_recs)
+    nv, nt = len(val_recs), len(test_recs)
+    patterns = all_patterns(C, a.max_moves)
+    val_ret = {pt: play(val_env, pattern_policy(pt, C), nv)["return"].mean() for pt in patterns}
+    best = max(patterns, key=val_ret.get)
+    by_len = {k: max((pt for pt in patterns if len(pt) == k), key=val_ret.get)
+              for k in range(1, a.max_moves + 1)}  # fmt: skip
+    grid = np.linspace(0.0, 1.0, 21)
+    rule_val = {
+        (pt, float(c)): play(val_env, pattern_policy(pt, C, float(c)), nv)["return"].mean()
+        for pt in patterns if len(pt) == a.max_moves for c in grid
+    }  # fmt: skip
+    rule_pt, rule_c = max(rule_val, key=rule_val.get)
+
+    def label(pt):
+        return "+".join(names[i] for i in pt)
+
+    rows = {}
+    for k, pt in by_len.items():
+        rows[f"best {k}-view pattern: {label(pt)}"] = play(test_env, pattern_policy(pt, C), nt)
+    ref = f"best fixed pattern: {label(best)}"
+    rows[ref] = play(test_env, pattern_policy(best, C), nt)
+    rule = f"confidence > {rule_c:.2f} stops {label(rule_pt)}"
+    rows[rule] = play(test_env, pattern_policy(rule_pt, C, rule_c), nt)
+    if a.ppo:
+        from stable_baselines3 import PPO
+
+        for path in a.ppo:
+            model = PPO.load(path, device="cpu")
+            rows[f"PPO {path}"] = play(
+                test_env, lambda s, t, m=model: int(m.predict(s, deterministic=True)[0]), nt
+            )
+    oracle = oracle_returns(test_env, nt)
+    groups = [str(r.seed) for r in test_recs[:nt]]
+    head = "| policy | return [95 % CI] | success, % | travel, m | views | return - best fixed |"
+    lines = [head + " return - stop rule |", "|---|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        ret = bootstrap_mean(r["return"], groups)
+        suc = bootstrap_mean(r["success"], groups)
+        d1 = paired_difference(r["return"], rows[ref]["return"], groups)
+        d2 = paired_difference(r["return"], rows[rule]["return"], groups)
+        lines.append(
+            f"| {name} | {ret.value:.3f} [{ret.low:.3f}, {ret.high:.3f}] | {suc.format()} | "
+            f"{r['travel_m'].mean():.3f} | {r['moves'].mean():.2f} | "
+            f"{d1.value:+.3f} [{d1.low:+.3f}, {d1.high:+.3f}] | "
+            f"{d2.value:+.3f} [{d2.low:+.3f}, {d2.high:+.3f}] |"
+        )
+    orc = bootstrap_mean(oracle, groups)
+    lines.append(f"| oracle (ground truth, each episode's best pattern) | {orc.value:.3f} "
+                 f"[{orc.low:.3f}, {orc.high:.3f}] | | | | | |")  # fmt: skip
+    command = shlex.join(["python", "scripts/sequential_protocol.py", *argv])
+    text = (
+        f"`{command}`\n\n{nt} test episodes, {nv} validation episodes (choices), {C} candidates "
+        f"({', '.join(names)}), up to {a.max_moves} views, move cost {a.move_cost}/m.\n\n"
+        + "\n".join(lines)
+        + "\n"
+    )
+    atomic_write_text(out / "protocol.md", text)
+    atomic_write_json(out / "protocol.json", {
+        "command": command, "best_fixed": label(best), "stop_rule": [label(rule_pt), rule_c],
+        "best_by_views": {k: label(pt) for k, pt in by_len.items()},
+        "test": {n: {k: float(np.mean(v)) for k, v in r.items()} for n, r in rows.items()},
+        "oracle_return": float(oracle.mean()), "table": "\n".join(lines),
+    })  # fmt: skip
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
