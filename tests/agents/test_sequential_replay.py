@@ -81,6 +81,9 @@ def test_stop_and_json_round_trip_and_play(live):
     res = play(env, lambda obs, t: 0 if t == 0 else 3, 2)
     np.testing.assert_allclose(res["moves"], [1, 1])
     assert res["return"][0] == pytest.approx(r1)
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(SequentialReplayEnv([again, rec], max_moves=2), skip_render_check=True)
     with pytest.raises(ValueError, match="action"):
         env.step(9)
     with pytest.raises(ValueError, match="max_moves"):
