@@ -4,8 +4,9 @@ A *view set* is a reference image and the next ``max_queries`` images of its sce
 order, each with a known relative camera pose): the same reference and the same first
 queries for every K, so ``K = 3`` against ``K = 2`` is a paired comparison on the same
 scenes. Each model encodes the reference once (its own localisation, as at test time) and
-estimates from the first K queries (``estimate_views``); a two-view model (``max_query_views
-== 1``) runs at K = 1 only. The records have the fields of ``results.json``'s ``per_pair``
+estimates from the first K queries (each query encoded once, ``inference.estimate_encoded``:
+what ``estimate_views`` computes); a two-view model (``max_query_views == 1``) runs at K = 1
+only. The records have the fields of ``results.json``'s ``per_pair``
 that :mod:`estimator.calibration` and the intervals read (method ``<name>_k<K>``).
 """
 
@@ -22,6 +23,7 @@ from estimator import bop, metrics
 from estimator.data.pairs import relative_camera_pose
 from estimator.evaluation.intervals import bootstrap_mean, paired_difference
 from estimator.evaluation.splits import check_split_object
+from estimator.model.inference import estimate_encoded
 
 __all__ = ["ViewSet", "accuracy_by_views", "evaluate_view_sets", "view_sets"]
 
@@ -129,12 +131,20 @@ def evaluate_view_sets(
         for name, model in models.items():
             enc = model.encode_reference(ref)
             limit = getattr(model, "max_query_views", 1)
+            kmax = max(k for k in ks if limit is None or k <= limit)
+            # each query cut and encoded once (estimate_views would redo it for every K);
+            # a K's time is its queries' encodings plus the fused estimate
+            encoded, t_enc = [], []
+            for q, T in zip(queries[:kmax], vs.T_query_refs[:kmax], strict=True):
+                t0 = time.perf_counter()
+                encoded.append((model.encode_query(enc, q, T), T))
+                t_enc.append(time.perf_counter() - t0)
             for k in ks:
                 if limit is not None and k > limit:
                     continue
                 t0 = time.perf_counter()
-                est = model.estimate_views(enc, queries[:k], list(vs.T_query_refs[:k]))
-                dt = time.perf_counter() - t0
+                est = estimate_encoded(model, enc, encoded[:k])
+                dt = time.perf_counter() - t0 + sum(t_enc[:k])
                 err = scorer.error(est.T_ref_obj, vs.ref.T_cam_obj) if est.found else np.inf
                 records.append(
                     {

@@ -184,6 +184,10 @@ def test_estimate_views(box):
     same = model.estimate(ref, queries[0], poses[0])
     np.testing.assert_allclose(one.T_ref_obj, same.T_ref_obj)
     three = model.estimate_views(ref, queries, poses)
+    pre = [(model.encode_query(ref, q, T), T) for q, T in zip(queries, poses, strict=True)]
+    np.testing.assert_allclose(
+        inference.estimate_encoded(model, ref, pre).T_ref_obj, three.T_ref_obj, atol=1e-12
+    )
     flipped = model.estimate_views(ref, queries[::-1], poses[::-1])
     assert three.found and np.isfinite(three.T_ref_obj).all()
     # the same volume up to float32 summation order (an untrained head amplifies it)
