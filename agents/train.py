@@ -206,19 +206,38 @@ def replay_envs(
     finally:
         live.close()
 
+    def build(recs: list, sequential: bool) -> gym.Env:
+        return ReplayDiscreteEnv(recs, moves, candidates, space, sequential=sequential)
+
+    return _replay_vec_envs(build, train_recs, held, config, Path(run_dir), seed, append)
+
+
+def _replay_vec_envs(
+    build: Any,
+    train_recs: list,
+    held: list,
+    config: RunSettings,
+    run_dir: Path,
+    seed: int,
+    append: bool,
+) -> tuple[DummyVecEnv, DummyVecEnv]:
+    """(training, evaluation) in-process vector envs of ``build(records, sequential)``.
+
+    Each is Monitor-wrapped (``monitor/`` and ``eval/`` CSVs, appended on a resume).
+    """
+
     def thunk(recs: list, folder: Path, rank: int, sequential: bool):
-        def make() -> gym.Env:
+        def make():
             folder.mkdir(parents=True, exist_ok=True)
             name = folder / str(rank)
             override = not (append and Path(f"{name}.{Monitor.EXT}").exists())
-            env = ReplayDiscreteEnv(recs, moves, candidates, space, sequential=sequential)
+            env = build(recs, sequential)
             env.action_space.seed(config.seed + rank)
             return Monitor(env, filename=str(name), info_keywords=REPLAY_INFO_KEYWORDS,
                            override_existing=override)  # fmt: skip
 
         return make
 
-    run_dir = Path(run_dir)
     env = DummyVecEnv([thunk(train_recs, run_dir / "monitor", r, False)
                        for r in range(config.n_envs)])  # fmt: skip
     env.seed(seed)
@@ -245,24 +264,10 @@ def _sequential_replay_envs(
         "dense_cap": float(env_kwargs.get("dense_cap", 1.0)),
     }
 
-    def thunk(recs: list, folder: Path, rank: int, sequential: bool):
-        def make():
-            folder.mkdir(parents=True, exist_ok=True)
-            name = folder / str(rank)
-            override = not (append and Path(f"{name}.{Monitor.EXT}").exists())
-            env = SequentialReplayEnv(recs, sequential=sequential, **settings)
-            env.action_space.seed(config.seed + rank)
-            return Monitor(env, filename=str(name), info_keywords=REPLAY_INFO_KEYWORDS,
-                           override_existing=override)  # fmt: skip
+    def build(recs: list, sequential: bool) -> SequentialReplayEnv:
+        return SequentialReplayEnv(recs, sequential=sequential, **settings)
 
-        return make
-
-    env = DummyVecEnv([thunk(train_recs, run_dir / "monitor", r, False)
-                       for r in range(config.n_envs)])  # fmt: skip
-    env.seed(seed)
-    eval_env = DummyVecEnv([thunk(held, run_dir / "eval", 0, True)])
-    eval_env.seed(config.eval_seed)
-    return env, eval_env
+    return _replay_vec_envs(build, train_recs, held, config, run_dir, seed, append)
 
 
 def train(
