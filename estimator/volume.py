@@ -172,7 +172,8 @@ def sample_view(
     z_min: float = 1e-3,
     out: Tensor | None = None,
     registration: Sequence[Registration] | None = None,
-) -> Tensor:
+    return_coverage: bool = False,
+) -> Tensor | tuple[Tensor, Tensor]:
     """Sample one view's feature maps at the projections of the cell centres.
 
     Args:
@@ -190,10 +191,12 @@ def sample_view(
             samples into, or None for a new float tensor.
         registration: per map, where its pixels lie over the image (see
             :func:`map_intrinsics`); None: every map as a resized image.
+        return_coverage: also return which cells the view sees (:func:`view_coverage`,
+            from the same projection).
 
     Returns:
         (B, sum_i C_i, D, H, W) sampled features, in the order of ``feature_maps`` (``out``
-        when given).
+        when given); with ``return_coverage``, also the (B, 1, D, H, W) bool coverage.
 
     Raises:
         ValueError: on inconsistent shapes.
@@ -245,6 +248,8 @@ def sample_view(
         sampled = sampled.masked_fill_(~inside, fill_value)  # (B, C, D, H*W); outside -> fill
         out[:, c0 : c0 + C] = sampled.view(B, C, D, H, W)  # one pass: dtype and layout of out
         c0 += C
+    if return_coverage:
+        return out, inside.view(B, 1, D, H, W)
     return out  # (B, sum C_i, D, H, W)
 
 
@@ -363,8 +368,11 @@ def build_fused_volume(
                 registration=registration)  # fmt: skip
     s1 = s2 = n = None
     for k, (fmaps, K, T) in enumerate(views[1:]):
-        x = sample_view(fmaps, K, image_size, T, cells_ref, 0.0, registration=registration)
-        w = view_coverage(K, image_size, T, cells_ref).to(x.dtype)  # (B, 1, D, H, W)
+        x, seen = sample_view(
+            fmaps, K, image_size, T, cells_ref, 0.0, registration=registration,
+            return_coverage=True,
+        )  # fmt: skip
+        w = seen.to(x.dtype)  # (B, 1, D, H, W)
         if query_weights is not None:
             w = w * query_weights[:, k].to(x.dtype).view(B, 1, 1, 1, 1)
         wx = w * x

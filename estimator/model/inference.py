@@ -223,6 +223,16 @@ def estimate(
     return estimate_views(model, ref, [query], [T_query_ref], center)
 
 
+def _check_query_count(model: TwoViewEstimator, n: int, name: str) -> None:
+    """A ``ValueError`` naming ``name`` when the model cannot fuse ``n`` query views."""
+    limit = model.max_query_views
+    if limit is not None and n > limit:
+        raise ValueError(
+            f"{name}: this model fuses at most {limit} query view (query_fusion="
+            f"{model.config.query_fusion!r}), got {n}"
+        )
+
+
 def estimate_views(
     model: TwoViewEstimator,
     ref: Reference,
@@ -264,12 +274,7 @@ def estimate_views(
             f"queries, T_query_refs: expected the same number >= 1 of views and poses, got "
             f"{len(queries)} and {len(T_query_refs)}"
         )
-    limit = model.max_query_views
-    if limit is not None and len(queries) > limit:
-        raise ValueError(
-            f"queries: this model fuses at most {limit} query view (query_fusion="
-            f"{model.config.query_fusion!r}), got {len(queries)}"
-        )
+    _check_query_count(model, len(queries), "queries")  # before any encoding
     poses = []
     for i, (query, T) in enumerate(zip(queries, T_query_refs, strict=True)):
         name = "query" if len(queries) == 1 else f"queries[{i}]"
@@ -316,12 +321,7 @@ def estimate_encoded(
     encoded = [(q, T) for q, T in encoded if q is not None]
     if not encoded:
         return _not_found(model, ref.center_ref)
-    limit = model.max_query_views
-    if limit is not None and len(encoded) > limit:
-        raise ValueError(
-            f"encoded: this model fuses at most {limit} query view (query_fusion="
-            f"{model.config.query_fusion!r}), got {len(encoded)}"
-        )
+    _check_query_count(model, len(encoded), "encoded")
     dev = _device(model)
 
     def t(x: np.ndarray) -> torch.Tensor:

@@ -341,12 +341,15 @@ class TwoViewEstimator(nn.Module):
         if extra is not None:
             flat = [f[2 * B + n_loc :] for f in feats]  # (M, ...) per map
             extra_views = []
+            # row of slot (b, e) in ``flat`` (rows are the valid slots, row-major); -1: none
+            index = torch.cumsum(valid.flatten().long(), 0).view(valid.shape) - 1  # (B, E)
             for e in range(extra.rgb.shape[1]):
                 rows = valid[:, e]  # (B,)
                 # slot e of every item: its features where valid, zeros elsewhere (weight 0)
-                index = torch.cumsum(valid.flatten().long(), 0).view(B, -1)[:, e] - 1
                 maps = [
-                    torch.where(rows.view(B, *([1] * (f.ndim - 1))), f[index.clamp_min(0)], 0.0)
+                    torch.where(
+                        rows.view(B, *([1] * (f.ndim - 1))), f[index[:, e].clamp_min(0)], 0.0
+                    )
                     if f.shape[0]
                     else f.new_zeros(B, *f.shape[1:])
                     for f in flat

@@ -199,6 +199,11 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _saved_estimator_config(d: Mapping[str, Any]) -> dict[str, Any]:
+    """A saved estimator config with the fields it predates at what they were then."""
+    return {**EstimatorConfig().to_dict(), **LEGACY_DEFAULTS, **d}
+
+
 def check_resume_compatible(
     ckpt: Mapping[str, Any], cfg: TrainConfig, est_cfg: EstimatorConfig
 ) -> None:
@@ -211,7 +216,7 @@ def check_resume_compatible(
         raise ValueError(f"checkpoint: expected format {CKPT_FORMAT!r}, got {ckpt.get('format')!r}")
     now_train, now_est = cfg.to_dict(), est_cfg.to_dict()
     saved_train = {**TrainConfig().to_dict(), **ckpt["train_config"]}
-    saved_est = {**EstimatorConfig().to_dict(), **LEGACY_DEFAULTS, **ckpt["estimator_config"]}
+    saved_est = _saved_estimator_config(ckpt["estimator_config"])
     diff = _config_diff(saved_train, now_train, RESUME_MAY_DIFFER)
     ediff = _config_diff(saved_est, now_est)
     if diff or ediff:
@@ -249,7 +254,7 @@ def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> tuple[list[st
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"init_from: no file at {path}")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    ckpt = load_checkpoint(path)  # a clear error for a truncated or foreign file
     state = None
     if isinstance(ckpt, Mapping):  # an exported estimator, or a training checkpoint
         state = ckpt.get("state_dict", ckpt.get("model"))
@@ -286,6 +291,5 @@ def init_from(model: TwoViewEstimator, path: str | os.PathLike) -> tuple[list[st
     src_cfg = ckpt.get("config", ckpt.get("estimator_config"))
     differ = []
     if isinstance(src_cfg, Mapping):
-        saved = {**EstimatorConfig().to_dict(), **LEGACY_DEFAULTS, **src_cfg}
-        differ = _config_diff(saved, model.config.to_dict())
+        differ = _config_diff(_saved_estimator_config(src_cfg), model.config.to_dict())
     return widened, differ
