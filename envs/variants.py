@@ -86,16 +86,18 @@ class TabletopSequentialEnv(TabletopEnv):
         )
 
     def _on_move(self, res: MoveResult) -> None:
-        if res.baseline_m > MIN_BASELINE_M:  # a view without baseline made no estimate
+        if self.fuse_views and res.baseline_m > MIN_BASELINE_M:  # no baseline: no estimate
             self._views.append((res.query, res.T_query_ref))
 
     def _get_info(self, res: MoveResult, terms: dict[str, float], travel_m: float | None = None):
         info = super()._get_info(res, terms, travel_m)
-        n = len(self._views) if self.fuse_views else int(res.baseline_m > MIN_BASELINE_M)
-        # before _on_move (step's reward info) the current view is not in the list yet
-        if self.fuse_views and not any(v is res.query for v, _ in self._views):
-            n += int(res.baseline_m > MIN_BASELINE_M)
-        info["num_views_fused"] = n
+        if res.baseline_m <= MIN_BASELINE_M:  # no baseline: no estimate, nothing fused
+            info["num_views_fused"] = 0
+            return info
+        # the views taken before this one (a taken move is already in the list, the
+        # candidates of try_displacements are not)
+        before = len(self._views) - int(bool(self._views) and self._views[-1][0] is res.query)
+        info["num_views_fused"] = before + 1 if self.fuse_views else 1
         return info
 
     def _make_action_space(self) -> spaces.Space:
