@@ -313,8 +313,9 @@ def load_subsets(
 
     Args:
         path: the JSON file.
-        env_kwargs: the env settings a run uses (with ``estimator``); when given, they must
-            be the file's (same settings, the same estimator file by its SHA-256).
+        env_kwargs: the env settings a run uses (with ``estimator``); when given, the file
+            must have been scored with them (``agents.episode_scoring.training_record``: the
+            settings and the estimator file's SHA-256).
 
     Returns:
         (records, meta).
@@ -325,7 +326,7 @@ def load_subsets(
     import json
     from pathlib import Path
 
-    from estimator.io import sha256_file
+    from agents.episode_scoring import training_record
 
     p = Path(path)
     if not p.is_file():
@@ -336,28 +337,14 @@ def load_subsets(
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise ValueError(f"replay_data: {p} is not a score_subsets.py file ({e})") from None
     if env_kwargs is not None:
-        kw = {k: v for k, v in env_kwargs.items() if k != "estimator"}
-        if _plain(kw) != _plain(meta["env_kwargs"]):
+        expected = training_record(env_kwargs)
+        differ = [k for k, v in expected.items() if meta.get(k) != v]
+        if differ:
             raise ValueError(
-                f"replay_data: {p} was scored with env settings {meta['env_kwargs']}, not {kw}"
-            )
-        est = env_kwargs.get("estimator")
-        if not (isinstance(est, str) and Path(est).is_file()) or (
-            sha256_file(est) != meta["estimator_sha256"]
-        ):
-            raise ValueError(
-                f"replay_data: {p} was scored with the estimator {meta['estimator']} "
-                f"(sha256 {meta['estimator_sha256'][:12]}), not {est!r}"
+                f"replay_data: {p} was scored with other env settings ({' and '.join(differ)}: "
+                f"{ {k: meta.get(k) for k in differ} }), not {expected}"
             )
     return records, meta
-
-
-def _plain(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in sorted(v.items())}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    return v
 
 
 def pattern_policy(pattern: Sequence[int], num_candidates: int, threshold: float | None = None):

@@ -43,11 +43,12 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     import envs  # noqa: F401
+    from agents.episode_scoring import training_record
     from agents.make_env import load_env_kwargs
     from agents.multiview import pattern_moves
     from agents.protocol import fixed_moves, split_seeds
     from agents.sequential_replay import SubsetRecord, score_subsets
-    from estimator.io import atomic_write_json, sha256_file
+    from estimator.io import atomic_write_json
 
     torch.set_num_threads(a.threads)
     if not Path(a.estimator).is_file():
@@ -72,8 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         else split_seeds(a.split, a.episodes)
     )
     meta = {
-        "env_kwargs": {k: v for k, v in kwargs.items() if k != "estimator"},
-        "estimator": a.estimator, "estimator_sha256": sha256_file(a.estimator),
+        **training_record(kwargs),  # the settings and the estimator file's SHA-256
         "candidates": list(a.candidates), "candidates_m": cands.tolist(),
         "max_views": a.max_views, "split": a.split,
     }  # fmt: skip

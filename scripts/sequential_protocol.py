@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         test_recs, test_meta = load_subsets(a.test)
     except ValueError as e:
         p.error(str(e))
-    same = ("env_kwargs", "estimator_sha256", "candidates", "max_views")
+    same = ("env_kwargs", "files", "candidates", "max_views")
     if any(val_meta[k] != test_meta[k] for k in same):
         p.error("--val, --test: scored with other settings, estimator or candidates")
     names = val_meta["candidates"]
