@@ -163,34 +163,42 @@ def choose_threshold(
 
 def views_table(
     rows: Mapping[str, Mapping[str, np.ndarray]],
-    reference: str,
+    references: str | Sequence[str],
     seeds: Sequence[int],
     n_boot: int = 2000,
 ) -> str:
-    """A markdown table of test-seed rows, the return paired against ``reference``.
+    """A markdown table of test-seed rows, the return paired against each of ``references``.
 
-    Return and success have 95 % bootstrap intervals over episodes; travel, moves and views
-    are means.
+    Return and success have 95 % bootstrap intervals over episodes (grouped by seed); travel,
+    moves and (where a row has them) views are means.
+
+    Args:
+        rows: name -> (E,) ``return``, ``success``, ``travel_m``, ``moves`` and optionally
+            ``views``, the same episodes in every row.
+        references: the row(s) every other row is paired against, a column each.
+        seeds: (E,) the episodes' seeds.
+        n_boot: bootstrap resamples.
     """
-    if reference not in rows:
-        raise ValueError(f"reference: expected one of {sorted(rows)}, got {reference!r}")
+    refs = [references] if isinstance(references, str) else list(references)
+    if not refs or any(r not in rows for r in refs):
+        raise ValueError(f"references: expected names among {sorted(rows)}, got {references!r}")
     groups = [str(s) for s in seeds]
-    head = (
-        "| policy | return [95 % CI] | success, % | travel, m | moves | views | "
-        f"return - {reference} |"
-    )
-    lines = [head, "|---|---|---|---|---|---|---|"]
-    ref = rows[reference]["return"]
+    head = "| policy | return [95 % CI] | success, % | travel, m | moves | views |"
+    head += "".join(f" return - {r} |" for r in refs)
+    lines = [head, "|" + "---|" * (6 + len(refs))]
     for name, r in rows.items():
         ret = bootstrap_mean(r["return"], groups, n_boot)
         suc = bootstrap_mean(r["success"], groups, n_boot)
-        diff = "-"
-        if name != reference:
-            iv = paired_difference(r["return"], ref, groups, n_boot)
-            diff = f"{iv.value:+.3f} [{iv.low:+.3f}, {iv.high:+.3f}]"
-        lines.append(
+        views = f"{np.mean(r['views']):.2f}" if "views" in r else "-"
+        line = (
             f"| {name} | {ret.value:.3f} [{ret.low:.3f}, {ret.high:.3f}] | {suc.format()} | "
-            f"{r['travel_m'].mean():.3f} | {r['moves'].mean():.2f} | {r['views'].mean():.2f} "
-            f"| {diff} |"
+            f"{np.mean(r['travel_m']):.3f} | {np.mean(r['moves']):.2f} | {views} |"
         )
+        for ref in refs:
+            if name == ref:
+                line += " - |"
+                continue
+            iv = paired_difference(r["return"], rows[ref]["return"], groups, n_boot)
+            line += f" {iv.value:+.3f} [{iv.low:+.3f}, {iv.high:+.3f}] |"
+        lines.append(line)
     return "\n".join(lines)

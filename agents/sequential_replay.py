@@ -286,22 +286,24 @@ def play(env: SequentialReplayEnv, policy: Any, n_episodes: int) -> dict[str, np
     """Run ``policy`` (``policy(state, step) -> action``) on the first ``n_episodes`` records.
 
     Returns:
-        (E,) ``return``, ``success`` (of the last estimate), ``travel_m``, ``moves``.
+        (E,) ``return``, ``success`` (of the last estimate), ``travel_m``, ``moves``,
+        ``views`` (distinct views fused at the end).
     """
-    out = {k: [] for k in ("return", "success", "travel_m", "moves")}
+    out = {k: [] for k in ("return", "success", "travel_m", "moves", "views")}
     for e in range(n_episodes):
         obs, _ = env.reset(seed=0 if e == 0 else None)
-        ret, travel, moves, ok, done, t = 0.0, 0.0, 0, False, False, 0
+        ret, travel, moves, views, ok, done, t = 0.0, 0.0, 0, 0, False, False, 0
         while not done:
             a = int(policy(obs, t))
             obs, r, term, trunc, info = env.step(a)
             ret += r
             travel += info["travel_m"]
             moves += int(a != env.num_candidates)
-            ok = info["is_success"]
+            ok, views = info["is_success"], info["num_views_fused"]
             done = term or trunc
             t += 1
-        for k, v in (("return", ret), ("success", ok), ("travel_m", travel), ("moves", moves)):
+        row = {"return": ret, "success": ok, "travel_m": travel, "moves": moves, "views": views}
+        for k, v in row.items():
             out[k].append(float(v))
     return {k: np.asarray(v) for k, v in out.items()}
 

@@ -35,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--move-cost", type=float, default=0.1)
     p.add_argument("--out", required=True)
     a = p.parse_args(argv)
+    from agents.multiview import views_table
     from agents.sequential_replay import (
         SequentialReplayEnv,
         all_patterns,
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         pattern_policy,
         play,
     )
-    from estimator.evaluation.intervals import bootstrap_mean, paired_difference
+    from estimator.evaluation.intervals import bootstrap_mean
     from estimator.io import atomic_write_json, atomic_write_text, ensure_writable_dir
 
     out = ensure_writable_dir(Path(a.out), "--out")
@@ -94,23 +95,13 @@ def main(argv: list[str] | None = None) -> int:
                 test_env, lambda s, t, m=model: int(m.predict(s, deterministic=True)[0]), nt
             )
     oracle = oracle_returns(test_env, nt)
-    groups = [str(r.seed) for r in test_recs[:nt]]
-    head = "| policy | return [95 % CI] | success, % | travel, m | views | return - best fixed |"
-    lines = [head + " return - stop rule |", "|---|---|---|---|---|---|---|"]
-    for name, r in rows.items():
-        ret = bootstrap_mean(r["return"], groups)
-        suc = bootstrap_mean(r["success"], groups)
-        d1 = paired_difference(r["return"], rows[ref]["return"], groups)
-        d2 = paired_difference(r["return"], rows[rule]["return"], groups)
-        lines.append(
-            f"| {name} | {ret.value:.3f} [{ret.low:.3f}, {ret.high:.3f}] | {suc.format()} | "
-            f"{r['travel_m'].mean():.3f} | {r['moves'].mean():.2f} | "
-            f"{d1.value:+.3f} [{d1.low:+.3f}, {d1.high:+.3f}] | "
-            f"{d2.value:+.3f} [{d2.low:+.3f}, {d2.high:+.3f}] |"
-        )
+    seeds = [r.seed for r in test_recs[:nt]]
+    groups = [str(s) for s in seeds]
+    lines = views_table(rows, [ref, rule], seeds).split("\n")
     orc = bootstrap_mean(oracle, groups)
+    empty = " |" * (lines[1].count("---") - 2)
     lines.append(f"| oracle (ground truth, each episode's best pattern) | {orc.value:.3f} "
-                 f"[{orc.low:.3f}, {orc.high:.3f}] | | | | | |")  # fmt: skip
+                 f"[{orc.low:.3f}, {orc.high:.3f}] |{empty}")  # fmt: skip
     command = shlex.join(["python", "scripts/sequential_protocol.py", *argv])
     text = (
         f"`{command}`\n\n{nt} test episodes, {nv} validation episodes (choices), {C} candidates "
