@@ -206,6 +206,7 @@ def plot_success_vs_travel(
     fixed: Mapping[str, tuple[float, float]],
     out_png: str | os.PathLike[str],
     title: str = "success vs travel (test episodes)",
+    fixed_label: str = "fixed moves",
 ) -> Path:
     """The travel/success trade-off of every policy, over the fixed moves' cloud.
 
@@ -213,10 +214,13 @@ def plot_success_vs_travel(
     (a policy that always plays it) stays visible.
 
     Args:
-        rows: ``agents.protocol.PolicyRow``s (success and travel with 95 % intervals).
-        fixed: fixed move name -> (mean travel m, success rate) on the same episodes.
+        rows: ``agents.protocol.PolicyRow``s, or any rows with a ``name`` and ``success`` and
+            ``travel_m`` intervals (``estimator.evaluation.intervals.Interval``).
+        fixed: fixed move (or pattern) name -> (mean travel m, success rate) on the same
+            episodes.
         out_png: output PNG path.
         title: the axes' title.
+        fixed_label: the legend's name of the ``fixed`` cloud.
 
     Returns:
         The PNG path.
@@ -224,7 +228,7 @@ def plot_success_vs_travel(
     fig, ax = plt.subplots(figsize=(7, 5))
     if fixed:
         t, s = np.array(list(fixed.values()), np.float64).T
-        ax.scatter(t, 100 * s, s=14, color="0.7", label="fixed moves", zorder=1)
+        ax.scatter(t, 100 * s, s=14, color="0.7", label=fixed_label, zorder=1)
     for i, r in enumerate(rows):
         x, y = r.travel_m, r.success
         ax.errorbar(

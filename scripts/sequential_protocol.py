@@ -11,8 +11,9 @@ validation episodes: the best fixed pattern (every ordered sequence of distinct 
 1 to ``--max-moves`` long) overall and for each length, and the best (pattern, threshold) of
 the confidence-stop rule (``agents.sequential_replay.pattern_policy``); on the test episodes
 every row with 95 % bootstrap intervals over episodes, paired against the best fixed pattern
-and (learned policies) against the stop rule; the oracle (each episode's best pattern, by
-the ground truth) bounds them. Writes ``protocol.json`` and ``protocol.md``.
+and against the stop rule; the oracle (each episode's best pattern, by the ground truth)
+bounds them. Writes ``protocol.json``, ``protocol.md`` and ``success_vs_travel.png`` (every
+row over the cloud of all fixed patterns on the test episodes).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-moves", type=int, default=3)
     p.add_argument("--move-cost", type=float, default=0.1)
     p.add_argument("--out", required=True)
+    p.add_argument("--figure", default=None, help="the plot (default: OUT/success_vs_travel.png)")
     a = p.parse_args(argv)
     from agents.multiview import views_table
     from agents.sequential_replay import (
@@ -110,6 +112,20 @@ def main(argv: list[str] | None = None) -> int:
         + "\n"
     )
     atomic_write_text(out / "protocol.md", text)
+    from types import SimpleNamespace
+
+    from agents.plots import plot_success_vs_travel
+
+    fixed = {label(pt): (r["travel_m"].mean(), r["success"].mean())
+             for pt in patterns for r in [play(test_env, pattern_policy(pt, C), nt)]}  # fmt: skip
+    plotted = [
+        SimpleNamespace(name=name, success=bootstrap_mean(r["success"], groups),
+                        travel_m=bootstrap_mean(r["travel_m"], groups))
+        for name, r in rows.items()
+    ]  # fmt: skip
+    plot_success_vs_travel(plotted, fixed, a.figure or out / "success_vs_travel.png",
+                           title=f"up to {a.max_moves} views fused (test episodes)",
+                           fixed_label="fixed patterns")  # fmt: skip
     atomic_write_json(out / "protocol.json", {
         "command": command, "best_fixed": label(best), "stop_rule": [label(rule_pt), rule_c],
         "best_by_views": {k: label(pt) for k, pt in by_len.items()},

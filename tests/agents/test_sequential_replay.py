@@ -152,6 +152,7 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
                                      "--out", str(out)]) == 0  # fmt: skip
     text = (out / "protocol.md").read_text()
     assert "best fixed pattern" in text and "PPO" in text and "oracle" in text
+    assert (out / "success_vs_travel.png").stat().st_size > 0
     table = [line for line in text.splitlines() if line.startswith("|")]
     assert "return - best fixed pattern" in table[0] and "return - confidence >" in table[0]
     assert len({line.count("|") for line in table}) == 1  # every row has every column
