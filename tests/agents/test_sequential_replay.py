@@ -127,6 +127,16 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     assert len(records) == 3 and records[0].seed == 600_000 and meta["max_views"] == 2
     with pytest.raises(ValueError, match="env settings"):
         load_subsets(str(data), {"estimator": str(est), "move_cost": 0.5})
+    # a shard (episodes 2..3) and the merge: seed order, the episode in both files kept once
+    shard = tmp_path / "shard.json"
+    assert score_subsets.main([*argv[:-4], "--episodes", "2", "--start", "2",
+                               "--out", str(shard)]) == 0  # fmt: skip
+    with pytest.raises(SystemExit):  # resuming the shard's file as the split's start
+        score_subsets.main([*argv[:-2], "--out", str(shard)])
+    merged = tmp_path / "merged.json"
+    assert score_subsets.main(["--merge", str(shard), str(data), "--out", str(merged)]) == 0
+    both, _ = load_subsets(str(merged), {"estimator": str(est)})
+    assert [r.seed for r in both] == [600_000, 600_001, 600_002, 600_003]
     doc = {"StereoPose/TabletopSequential-v0": {
         "algo": "PPO", "env_kwargs": {"estimator": str(est)}, "replay_data": str(data),
         "replay_held_out": 0.34, "policy": "MlpPolicy", "n_envs": 2, "n_timesteps": 32,
