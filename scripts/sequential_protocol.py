@@ -82,10 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         return "+".join(names[i] for i in pt)
 
     rows = {}
-    for k, pt in by_len.items():
-        rows[f"best {k}-view pattern: {label(pt)}"] = play(test_env, pattern_policy(pt, C), nt)
-    ref = f"best fixed pattern: {label(best)}"
-    rows[ref] = play(test_env, pattern_policy(best, C), nt)
+    ref = f"best fixed pattern ({len(best)} views): {label(best)}"
+    for k, pt in by_len.items():  # the overall best is one of them, named as the reference
+        name = ref if pt == best else f"best {k}-view pattern: {label(pt)}"
+        rows[name] = play(test_env, pattern_policy(pt, C), nt)
     rule = f"confidence > {rule_c:.2f} stops {label(rule_pt)}"
     rows[rule] = play(test_env, pattern_policy(rule_pt, C, rule_c), nt)
     if a.ppo:
