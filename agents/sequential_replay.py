@@ -282,16 +282,31 @@ class SequentialReplayEnv(gym.Env):
         return state
 
 
-def play(env: SequentialReplayEnv, policy: Any, n_episodes: int) -> dict[str, np.ndarray]:
-    """Run ``policy`` (``policy(state, step) -> action``) on the first ``n_episodes`` records.
+def play(
+    env: gym.Env, policy: Any, n_episodes: int, seeds: Sequence[int] | None = None
+) -> dict[str, np.ndarray]:
+    """Run ``policy`` (``policy(state, step) -> action``) for ``n_episodes`` episodes.
+
+    Args:
+        env: a ``SequentialReplayEnv`` with ``sequential`` (its first ``n_episodes`` records),
+            or, with ``seeds``, any env of its interface (``agents.candidate_moves.
+            CandidateMoves`` on the live env).
+        policy: ``policy(state, step) -> action``.
+        n_episodes: episodes.
+        seeds: (n_episodes,) reset seeds; None: the replay's records in order.
 
     Returns:
         (E,) ``return``, ``success`` (of the last estimate), ``travel_m``, ``moves``,
         ``views`` (distinct views fused at the end).
     """
+    if seeds is not None and len(seeds) != n_episodes:
+        raise ValueError(f"seeds: expected {n_episodes} seeds, got {len(seeds)}")
     out = {k: [] for k in ("return", "success", "travel_m", "moves", "views")}
     for e in range(n_episodes):
-        obs, _ = env.reset(seed=0 if e == 0 else None)
+        if seeds is None:
+            obs, _ = env.reset(seed=0 if e == 0 else None)
+        else:
+            obs, _ = env.reset(seed=int(seeds[e]))
         ret, travel, moves, views, ok, done, t = 0.0, 0.0, 0, 0, False, False, 0
         while not done:
             a = int(policy(obs, t))

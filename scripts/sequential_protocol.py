@@ -33,8 +33,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--test", required=True)
     p.add_argument("--ppo", nargs="*", default=[], help="SB3 PPO zips trained on the replay")
     p.add_argument("--max-moves", type=int, default=3)
-    p.add_argument("--move-cost", type=float, default=0.1)
+    p.add_argument(
+        "--move-cost",
+        type=float,
+        default=None,
+        help="reward cost per metre (default: the scored episodes' env setting)",
+    )
     p.add_argument("--out", required=True)
+    p.add_argument(
+        "--live",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also play every policy on the live env for the first N test seeds",
+    )
     p.add_argument("--figure", default=None, help="the plot (default: OUT/success_vs_travel.png)")
     a = p.parse_args(argv)
     from agents.multiview import views_table
@@ -58,11 +70,14 @@ def main(argv: list[str] | None = None) -> int:
     same = ("env_kwargs", "files", "candidates", "max_views")
     if any(val_meta[k] != test_meta[k] for k in same):
         p.error("--val, --test: scored with other settings, estimator or candidates")
+    move_cost = a.move_cost
+    if move_cost is None:  # the scored episodes' setting (the env's default 0.1 if not given)
+        move_cost = float(test_meta["env_kwargs"].get("move_cost", 0.1))
     names = val_meta["candidates"]
     C = len(names)
 
     def env(recs):
-        return SequentialReplayEnv(recs, a.max_moves, a.move_cost, sequential=True)
+        return SequentialReplayEnv(recs, a.max_moves, move_cost, sequential=True)
 
     val_env, test_env = env(val_recs), env(test_recs)
     nv, nt = len(val_recs), len(test_recs)
@@ -81,21 +96,21 @@ def main(argv: list[str] | None = None) -> int:
     def label(pt):
         return "+".join(names[i] for i in pt)
 
-    rows = {}
+    policies = {}
     ref = f"best fixed pattern ({len(best)} views): {label(best)}"
     for k, pt in by_len.items():  # the overall best is one of them, named as the reference
-        name = ref if pt == best else f"best {k}-view pattern: {label(pt)}"
-        rows[name] = play(test_env, pattern_policy(pt, C), nt)
+        policies[ref if pt == best else f"best {k}-view pattern: {label(pt)}"] = pattern_policy(
+            pt, C
+        )
     rule = f"confidence > {rule_c:.2f} stops {label(rule_pt)}"
-    rows[rule] = play(test_env, pattern_policy(rule_pt, C, rule_c), nt)
+    policies[rule] = pattern_policy(rule_pt, C, rule_c)
     if a.ppo:
         from stable_baselines3 import PPO
 
         for path in a.ppo:
             model = PPO.load(path, device="cpu")
-            rows[f"PPO {path}"] = play(
-                test_env, lambda s, t, m=model: int(m.predict(s, deterministic=True)[0]), nt
-            )
+            policies[f"PPO {path}"] = lambda s, t, m=model: int(m.predict(s, deterministic=True)[0])
+    rows = {name: play(test_env, pol, nt) for name, pol in policies.items()}
     oracle = oracle_returns(test_env, nt)
     seeds = [r.seed for r in test_recs[:nt]]
     groups = [str(s) for s in seeds]
@@ -104,13 +119,38 @@ def main(argv: list[str] | None = None) -> int:
     empty = " |" * (lines[1].count("---") - 2)
     lines.append(f"| oracle (ground truth, each episode's best pattern) | {orc.value:.3f} "
                  f"[{orc.low:.3f}, {orc.high:.3f}] |{empty}")  # fmt: skip
+    table = "\n".join(lines)
     command = shlex.join(["python", "scripts/sequential_protocol.py", *argv])
     text = (
         f"`{command}`\n\n{nt} test episodes, {nv} validation episodes (choices), {C} candidates "
-        f"({', '.join(names)}), up to {a.max_moves} views, move cost {a.move_cost}/m.\n\n"
-        + "\n".join(lines)
+        f"({', '.join(names)}), up to {a.max_moves} views, move cost {move_cost}/m.\n\n"
+        + table
         + "\n"
     )
+    live = {}
+    if a.live:  # the same policies on freshly rendered test episodes: the replay's check
+        import gymnasium as gym
+
+        import envs  # noqa: F401
+        from agents.candidate_moves import CandidateMoves
+
+        n = min(a.live, nt)
+        live_env = CandidateMoves(
+            gym.make("StereoPose/TabletopSequential-v0", max_steps=a.max_moves,
+                     max_episode_steps=a.max_moves, fuse_views="all",
+                     **{**test_meta["env_kwargs"], "move_cost": move_cost}),
+            np.asarray(test_meta["candidates_m"]),
+        )  # fmt: skip
+        notes = ["", f"Live env, the first {n} test seeds (each policy's mean return):", ""]
+        for name, pol in policies.items():
+            got = play(live_env, pol, n, seeds[:n])
+            diff = np.abs(got["return"] - rows[name]["return"][:n]).max()
+            live[name] = {"return": float(got["return"].mean()), "max_abs_diff": float(diff)}
+            replayed = rows[name]["return"][:n].mean()
+            notes.append(f"- {name}: live {got['return'].mean():.3f}, replay {replayed:.3f}, "
+                         f"largest |difference| {diff:.2e}")  # fmt: skip
+        live_env.close()
+        text += "\n".join(notes) + "\n"
     atomic_write_text(out / "protocol.md", text)
     from types import SimpleNamespace
 
@@ -130,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": command, "best_fixed": label(best), "stop_rule": [label(rule_pt), rule_c],
         "best_by_views": {k: label(pt) for k, pt in by_len.items()},
         "test": {n: {k: float(np.mean(v)) for k, v in r.items()} for n, r in rows.items()},
-        "oracle_return": float(oracle.mean()), "table": "\n".join(lines),
+        "oracle_return": float(oracle.mean()), "table": table, "live": live,
     })  # fmt: skip
     print(text)
     return 0

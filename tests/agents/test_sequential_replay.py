@@ -1,5 +1,7 @@
 """agents.sequential_replay: subsets scored once replay the live sequential env exactly."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -159,10 +161,46 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     out = tmp_path / "proto"
     assert sequential_protocol.main(["--val", str(files["val"]), "--test", str(files["test"]),
                                      "--ppo", str(result.model_path), "--max-moves", "2",
-                                     "--out", str(out)]) == 0  # fmt: skip
+                                     "--live", "1", "--out", str(out)]) == 0  # fmt: skip
     text = (out / "protocol.md").read_text()
+    # every policy, played on the live env for the first test seed, returns what the replay did
+    live = json.loads((out / "protocol.json").read_text())["live"]
+    assert len(live) >= 4 and max(v["max_abs_diff"] for v in live.values()) < 1e-4
     assert "best fixed pattern" in text and "PPO" in text and "oracle" in text
     assert (out / "success_vs_travel.png").stat().st_size > 0
     table = [line for line in text.splitlines() if line.startswith("|")]
     assert "return - best fixed pattern" in table[0] and "return - confidence >" in table[0]
     assert len({line.count("|") for line in table}) == 1  # every row has every column
+
+
+def test_candidate_moves_run_a_replay_policy_on_the_live_env(live):
+    """agents.candidate_moves.CandidateMoves: the live env with the replay's actions and
+    observations gives the replay's rewards, observations and ends, stops included."""
+    from gymnasium.utils.env_checker import check_env
+
+    from agents.candidate_moves import CandidateMoves
+
+    rec = score_subsets(live, 79, CANDIDATES, max_views=2)
+    replay = SequentialReplayEnv([rec], max_moves=2, move_cost=live.move_cost, sequential=True)
+    wrapped = CandidateMoves(live, CANDIDATES)
+    assert wrapped.action_space == replay.action_space
+    assert wrapped.observation_space.shape == replay.observation_space.shape
+    for actions in ([2, 3], [3], [0, 1], [1, 1]):
+        obs_l, _ = wrapped.reset(seed=79)
+        obs_r, _ = replay.reset(seed=0)
+        np.testing.assert_allclose(obs_l, obs_r, atol=1e-5)
+        for a in actions:
+            obs_l, r_l, term_l, trunc_l, info_l = wrapped.step(a)
+            obs_r, r_r, term_r, trunc_r, info_r = replay.step(a)
+            assert r_l == pytest.approx(r_r, abs=1e-5)
+            assert (term_l, trunc_l) == (term_r, trunc_r)
+            assert info_l["is_success"] == info_r["is_success"]
+            np.testing.assert_allclose(obs_l, obs_r, atol=1e-5)
+        assert term_l or trunc_l
+    with pytest.raises(ValueError, match="action"):
+        wrapped.step(7)
+    with pytest.raises(ValueError, match="candidates_m"):
+        CandidateMoves(live, [[0.0, 0.0, 5.0]])
+    with pytest.raises(ValueError, match="TabletopSequential"):
+        CandidateMoves(replay, CANDIDATES)
+    check_env(CandidateMoves(live, CANDIDATES), skip_render_check=True)
