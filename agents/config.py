@@ -332,8 +332,25 @@ def config_from_dict(data: dict[str, Any], env_id: str | None = None) -> RunSett
     return cls(env_id=env_id, **body)
 
 
-def load_config(path: str | os.PathLike[str], env_id: str | None = None) -> RunSettings:
-    """Read an rl-zoo style YAML config (``yaml.safe_load``); see ``config_from_dict``."""
+def load_config(
+    path: str | os.PathLike[str],
+    env_id: str | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> RunSettings:
+    """Read an rl-zoo style YAML config (``yaml.safe_load``); see ``config_from_dict``.
+
+    Args:
+        path: the YAML file.
+        env_id: which top-level key to use; None: the only one.
+        overrides: keys set over the env id's mapping before it is checked (an unknown key
+            or a bad value is refused as in the file).
+    """
     with open(path) as f:
         data = yaml.safe_load(f)
+    if overrides:
+        if not isinstance(data, dict) or not data:
+            return config_from_dict(data, env_id)  # its error
+        key = env_id if env_id is not None else (next(iter(data)) if len(data) == 1 else None)
+        if key in data and isinstance(data[key] or {}, dict):
+            data = {**data, key: {**(data[key] or {}), **overrides}}
     return config_from_dict(data, env_id)

@@ -13,7 +13,9 @@ the confidence-stop rule (``agents.sequential_replay.pattern_policy``); on the t
 every row with 95 % bootstrap intervals over episodes, paired against the best fixed pattern
 and against the stop rule; the oracle (each episode's best pattern, by the ground truth)
 bounds them. Writes ``protocol.json``, ``protocol.md`` and ``success_vs_travel.png`` (every
-row over the cloud of all fixed patterns on the test episodes).
+row over the cloud of all fixed patterns on the test episodes). Of several ``--ppo`` runs
+(seeds, settings) the one with the highest validation return is the decision; every run's
+test row is shown.
 """
 
 from __future__ import annotations
@@ -104,12 +106,22 @@ def main(argv: list[str] | None = None) -> int:
         )
     rule = f"confidence > {rule_c:.2f} stops {label(rule_pt)}"
     policies[rule] = pattern_policy(rule_pt, C, rule_c)
-    if a.ppo:
+    val_returns = {ref: float(val_ret[best]), rule: float(rule_val[(rule_pt, rule_c)])}
+    if a.ppo:  # several runs (seeds, settings): the one best on validation is the decision
         from stable_baselines3 import PPO
 
+        learned = {}
         for path in a.ppo:
             model = PPO.load(path, device="cpu")
-            policies[f"PPO {path}"] = lambda s, t, m=model: int(m.predict(s, deterministic=True)[0])
+            learned[path] = lambda s, t, m=model: int(m.predict(s, deterministic=True)[0])
+        ppo_val = {
+            path: float(play(val_env, pol, nv)["return"].mean()) for path, pol in learned.items()
+        }
+        chosen = max(ppo_val, key=ppo_val.get)
+        for path, pol in learned.items():
+            name = f"PPO, chosen on validation: {path}" if path == chosen else f"PPO {path}"
+            policies[name] = pol
+            val_returns[name] = ppo_val[path]
     rows = {name: play(test_env, pol, nt) for name, pol in policies.items()}
     oracle = oracle_returns(test_env, nt)
     seeds = [r.seed for r in test_recs[:nt]]
@@ -125,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
         f"`{command}`\n\n{nt} test episodes, {nv} validation episodes (choices), {C} candidates "
         f"({', '.join(names)}), up to {a.max_moves} views, move cost {move_cost}/m.\n\n"
         + table
+        + "\n"
+    )
+    text += (
+        "\nValidation return (what chose each row): "
+        + "; ".join(f"{n} {v:.3f}" for n, v in val_returns.items())
         + "\n"
     )
     live = {}
@@ -171,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         "best_by_views": {k: label(pt) for k, pt in by_len.items()},
         "test": {n: {k: float(np.mean(v)) for k, v in r.items()} for n, r in rows.items()},
         "oracle_return": float(oracle.mean()), "table": table, "live": live,
+        "val_return": val_returns,
     })  # fmt: skip
     print(text)
     return 0

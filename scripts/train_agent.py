@@ -3,6 +3,7 @@
 python scripts/train_agent.py --config configs/ppo.yaml --run-dir runs/ppo-analytic
 python scripts/train_agent.py --config configs/ppo.yaml --run-dir runs/ppo-analytic --resume
 python scripts/train_agent.py --config configs/ppo.yaml --estimator checkpoints/estimator-mug.pt
+python scripts/train_agent.py --config configs/ppo.yaml --set ent_coef=0.01 --run-dir runs/ppo-ent
 """
 
 from __future__ import annotations
@@ -10,7 +11,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+import yaml
+
 from agents.train import load_config, train
+
+
+def _setting(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` -> (key, the value read as YAML: ``0.01``, ``[64, 64]``, ``lin_3e-4``)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as e:
+        raise argparse.ArgumentTypeError(f"{key}: not a YAML value ({e})") from None
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -24,11 +38,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", default=None, help="'analytic' or an estimator checkpoint path")
     p.add_argument("--total-timesteps", type=int, default=None, help="override n_timesteps")
     p.add_argument("--seed", type=int, default=None, help="override seed")
+    p.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
+                   help="set a config key (repeatable), e.g. --set ent_coef=0.01")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     args = p.parse_args(argv)
 
-    config = load_config(args.config, args.env_id)
+    try:
+        config = load_config(args.config, args.env_id, overrides=dict(args.set))
+    except ValueError as e:
+        p.error(f"--config/--set: {e}")
     changes: dict = {}
     if args.estimator is not None:
         changes["env_kwargs"] = {**config.env_kwargs, "estimator": args.estimator}

@@ -31,6 +31,26 @@ def test_shipped_config_loads():
     assert cfg.env_kwargs["estimator"] == "analytic"
 
 
+def test_overrides_are_checked_like_the_file_and_the_script_takes_them(capsys):
+    cfg = load_config("configs/ppo_sequential.yaml", overrides={"ent_coef": 0.01, "seed": 3})
+    assert (cfg.ent_coef, cfg.seed) == (0.01, 3)
+    assert cfg.n_steps == load_config("configs/ppo_sequential.yaml").n_steps  # the rest kept
+    with pytest.raises(ValueError, match="ent_coeff"):
+        load_config("configs/ppo_sequential.yaml", overrides={"ent_coeff": 0.01})
+    with pytest.raises(ValueError, match="n_steps"):
+        load_config("configs/ppo_sequential.yaml", overrides={"n_steps": 0})
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    import train_agent
+
+    for bad in (["--set", "ent_coef"], ["--set", "n_stepz=3"]):
+        with pytest.raises(SystemExit):
+            train_agent.main(["--config", "configs/ppo_sequential.yaml", *bad])
+    assert "n_stepz" in capsys.readouterr().err
+
+
 def test_unknown_keys_are_listed():
     with pytest.raises(ValueError, match=r"unknown keys \['bogus', 'n_stepz'\]"):
         config_from_dict({"StereoPose/Tabletop-v0": {"n_stepz": 64, "bogus": 1, "seed": 1}})
