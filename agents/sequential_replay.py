@@ -3,13 +3,13 @@
 With an estimator that fuses every view taken so far (``query_fusion: mean_var``), the
 estimate after a sequence of moves depends only on the *set* of views taken: the views are
 rendered from camera centres that depend on the displacement alone (``TabletopEnv.
-render_move``), and the fused volume is order-invariant (a view taken twice leaves the mean
-and the variance as they are). So scoring every subset of at most ``max_views`` of C
-candidate moves once per episode (each view rendered and encoded once,
-``inference.estimate_encoded`` per subset) gives every episode of the discrete sequential
-env over those candidates; the path-dependent parts (travel, the move cost) are recomputed
-from the camera centres. ``SequentialReplayEnv`` replays the records: actions are the C
-candidates and stop, observations the live env's ``state`` vector.
+render_move``), the fused volume is order-invariant, and the env fuses a pose taken twice
+once. So scoring every subset of at most ``max_views`` of C candidate moves once per
+episode (each view rendered and encoded once, ``inference.estimate_encoded`` per subset)
+gives every episode of the discrete sequential env over those candidates; the
+path-dependent parts (travel, the move cost) are recomputed from the camera centres.
+``SequentialReplayEnv`` replays the records: actions are the C candidates and stop,
+observations the live env's ``state`` vector.
 
 Everything a record holds comes from the ground truth (it is scoring data, like
 ``agents.episode_scoring``'s): an agent sees only its replayed observations and rewards.

@@ -31,6 +31,8 @@ class TabletopSequentialEnv(TabletopEnv):
     far (baseline > 1 mm) and the current one enter one estimate (``estimate_views``);
     otherwise the estimator runs on (reference, current view). ``"auto"`` fuses when the
     estimator can, ``"all"`` requires it (``ValueError`` otherwise), ``"last"`` never fuses.
+    A move back to a pose already taken adds no view (the same pose renders the same image;
+    fusing it twice would weigh it twice), so the estimate depends on the set of poses taken.
     ``info["num_views_fused"]`` is the number of query views in the estimate.
 
     Reward: the improvement of ``success + dense`` over the previous estimate (the floor
@@ -77,27 +79,32 @@ class TabletopSequentialEnv(TabletopEnv):
         self._views = []
         return super().reset(seed=seed, options=options)
 
+    def _fused(self, query: View, T_query_ref: np.ndarray) -> list[tuple[View, np.ndarray]]:
+        """The views an estimate with ``query`` fuses: the taken ones, and ``query`` if new."""
+        if any(np.allclose(T_query_ref, T, rtol=0.0, atol=1e-9) for _, T in self._views):
+            return list(self._views)
+        return [*self._views, (query, T_query_ref)]
+
     def _estimate(self, query: View, T_query_ref: np.ndarray) -> Estimate:
         if not self.fuse_views:
             return super()._estimate(query, T_query_ref)
-        views = [*self._views, (query, T_query_ref)]
+        views = self._fused(query, T_query_ref)
         return self.estimator.estimate_views(
             self._ref_enc, [v for v, _ in views], [T for _, T in views], center=self._center_ref
         )
 
     def _on_move(self, res: MoveResult) -> None:
         if self.fuse_views and res.baseline_m > MIN_BASELINE_M:  # no baseline: no estimate
-            self._views.append((res.query, res.T_query_ref))
+            self._views = self._fused(res.query, res.T_query_ref)
 
     def _get_info(self, res: MoveResult, terms: dict[str, float], travel_m: float | None = None):
         info = super()._get_info(res, terms, travel_m)
         if res.baseline_m <= MIN_BASELINE_M:  # no baseline: no estimate, nothing fused
             info["num_views_fused"] = 0
-            return info
-        # the views taken before this one (a taken move is already in the list, the
-        # candidates of try_displacements are not)
-        before = len(self._views) - int(bool(self._views) and self._views[-1][0] is res.query)
-        info["num_views_fused"] = before + 1 if self.fuse_views else 1
+        elif self.fuse_views:  # a taken move is in the list already, try_displacements' are not
+            info["num_views_fused"] = len(self._fused(res.query, res.T_query_ref))
+        else:
+            info["num_views_fused"] = 1
         return info
 
     def _make_action_space(self) -> spaces.Space:

@@ -204,3 +204,25 @@ def test_candidate_moves_run_a_replay_policy_on_the_live_env(live):
     with pytest.raises(ValueError, match="TabletopSequential"):
         CandidateMoves(replay, CANDIDATES)
     check_env(CandidateMoves(live, CANDIDATES), skip_render_check=True)
+
+
+def test_a_pose_taken_again_is_fused_once(model):
+    """Going back to a view already taken adds nothing to the volume (the env would otherwise
+    weigh that image twice): live and replay agree on sequences that repeat a move."""
+    env = TabletopSequentialEnv(
+        estimator=model, max_steps=3, scene_config=SceneConfig(width=96, height=72)
+    )
+    try:
+        rec = score_subsets(env, 80, CANDIDATES, max_views=3)
+        replay = SequentialReplayEnv([rec], max_moves=3, move_cost=env.move_cost, sequential=True)
+        for actions in ([0, 1, 1], [2, 0, 2]):
+            want = _live_rollout(env, 80, actions)
+            replay.reset(seed=0)
+            for a, (state, r, info) in zip(actions, want, strict=True):
+                obs, r2, *_, info2 = replay.step(a)
+                assert r2 == pytest.approx(r, abs=1e-5)
+                assert info2["num_views_fused"] == info["num_views_fused"]
+                np.testing.assert_allclose(obs, state, atol=1e-5)
+            assert want[-1][2]["num_views_fused"] == 2
+    finally:
+        env.close()
