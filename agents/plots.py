@@ -240,5 +240,8 @@ def plot_success_vs_travel(
         )  # fmt: skip
     ax.set(xlabel="mean travel per episode (m)", ylabel="success (%), ADD(-S) < 0.1 d", title=title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
+    if len(rows) > 6:  # beside the axes: inside, a long legend hides the points
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    else:
+        ax.legend(fontsize=7, loc="lower right")
     return _save(fig, out_png)

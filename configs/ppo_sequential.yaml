@@ -1,15 +1,18 @@
 # PPO on StereoPose/TabletopSequential-v0 (issue 18): up to three views fused by the N-view mug
 # estimator, a stop action, reward = improvement of the score minus 0.1 per metre travelled.
 # Trained on replayed episodes (agents.sequential_replay: every subset of the six candidates
-# scored once per episode, so a step costs microseconds). Data (resumable, ~75 min a split):
+# scored once per episode, so a step costs microseconds). Data (resumable, ~3.2 s an episode):
 #   python scripts/score_subsets.py --env-config configs/agent_occluded.yaml \
 #       --estimator checkpoints/estimator-nview-mug.pt \
 #       --candidates up-left-30cm up-right-30cm left-30cm right-20cm up-20cm up-right-10cm \
 #       --max-views 3 --split train --episodes 1500 --out results/subsets/mug-train.json
-# Train: python scripts/train_agent.py --config configs/ppo_sequential.yaml --run-dir runs/ppo-sequential --no-progress-bar
+# Train (README: 9 runs, ent_coef 0.003 / 0.01 / 0.03 x seed 0-2, 90 s each; the validation
+# episodes chose ent_coef 0.03, seed 2):
+#   python scripts/train_agent.py --config configs/ppo_sequential.yaml --set ent_coef=0.03 --seed 2 \
+#       --run-dir runs/ppo-sequential/ent0.03-s2 --no-progress-bar
 # Compare (val chooses, test scores): python scripts/sequential_protocol.py \
 #   --val results/subsets/mug-val.json --test results/subsets/mug-test.json \
-#   --ppo runs/ppo-sequential/best_model.zip --max-moves 3 --out results/sequential-protocol
+#   --ppo runs/ppo-sequential/ent*/best_model.zip --max-moves 3 --live 20 --out results/sequential-protocol
 StereoPose/TabletopSequential-v0:
   algo: PPO
   env_config: configs/agent_occluded.yaml

@@ -38,8 +38,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", default=None, help="'analytic' or an estimator checkpoint path")
     p.add_argument("--total-timesteps", type=int, default=None, help="override n_timesteps")
     p.add_argument("--seed", type=int, default=None, help="override seed")
-    p.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
-                   help="set a config key (repeatable), e.g. --set ent_coef=0.01")
+    p.add_argument(
+        "--set",
+        type=_setting,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a config key (repeatable), e.g. --set ent_coef=0.01",
+    )
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     args = p.parse_args(argv)
