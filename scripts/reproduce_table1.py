@@ -22,13 +22,15 @@ stopped when started again):
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import yaml
+
+from estimator.evaluation.ablation import run_queue
 
 OBJECTS: dict[str, tuple[str, str]] = {
     "mug": ("mug", ""),
@@ -60,34 +62,15 @@ def _model(kind: str, name: str) -> tuple[Path, list[str]]:
 
 
 def _run_all(commands: list[list[str]], jobs: int, dry: bool, logs: Path) -> None:
-    """Run the commands, ``jobs`` at a time; stop at the first failure."""
+    """Run the commands, ``jobs`` at a time; stop (and stop the others) at the first failure."""
     for c in commands:
         print("+", " ".join(c), flush=True)
     if dry or not commands:
         return
-    logs.mkdir(parents=True, exist_ok=True)
-    pending, running = list(enumerate(commands)), []
-    try:
-        while pending or running:
-            while pending and len(running) < jobs:
-                i, c = pending.pop(0)
-                log = open(logs / f"job{i}.log", "w")  # noqa: SIM115 (closed when it ends)
-                running.append((subprocess.Popen(c, stdout=log, stderr=subprocess.STDOUT), log, c))
-            time.sleep(5)
-            for item in list(running):
-                proc, log, c = item
-                if proc.poll() is not None:
-                    log.close()
-                    running.remove(item)
-                    if proc.returncode != 0:
-                        raise SystemExit(
-                            f"failed ({proc.returncode}): {' '.join(c)}; see {log.name}"
-                        )
-    finally:  # a failure or a kill of this driver stops its children (no orphan trainers)
-        for proc, log, _ in running:
-            proc.terminate()
-            proc.wait()
-            log.close()
+    failed = run_queue({f"job{i}": [c] for i, c in enumerate(commands)}, jobs, logs,
+                       env=dict(os.environ), stop_on_failure=True)  # fmt: skip
+    if failed:
+        raise SystemExit(f"failed: {failed[0]}; see {logs / failed[0]}.log")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -65,49 +65,69 @@ def run_queue(
     parallel: int,
     log_dir: Path,
     env: Mapping[str, str] | None = None,
+    stop_on_failure: bool = False,
+    poll_s: float = 5.0,
 ) -> list[str]:
     """Run each row's commands in order, ``parallel`` rows at once; logs in ``log_dir``.
+
+    A kill of this process (an exception, ``SystemExit`` from a SIGTERM handler, Ctrl-C)
+    terminates the commands still running: no orphaned trainings.
 
     Args:
         jobs: ``{row: [command, ...]}`` (rows with no commands are done).
         parallel: rows at once.
-        log_dir: one ``<row>.log`` per row (appended).
+        log_dir: one ``<row>.log`` per row (appended); created if missing.
         env: the environment (default: this one with one OpenMP thread, passive waiting).
+        stop_on_failure: at the first failed command start nothing more and terminate the
+            running ones; otherwise only that row stops.
+        poll_s: seconds between looks at the running commands.
 
     Returns:
         The rows whose command failed (their later commands are not run).
     """
     env = dict(env or {**os.environ, "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"})
+    Path(log_dir).mkdir(parents=True, exist_ok=True)
     pending = [(n, list(c)) for n, c in jobs.items() if c]
     running: dict[str, tuple[subprocess.Popen, list, object]] = {}
     failed: list[str] = []
-    while pending or running:
-        while pending and len(running) < parallel:
-            name, cmds = pending.pop(0)
-            log = open(log_dir / f"{name}.log", "a")  # noqa: SIM115 - closed when the job ends
-            print(f"start {name}: {' '.join(cmds[0][1:3])}", flush=True)
-            running[name] = (subprocess.Popen(cmds[0], stdout=log, stderr=log, env=env),
-                             cmds[1:], log)  # fmt: skip
-        time.sleep(5)
-        for name in list(running):
-            proc, rest, log = running[name]
-            if proc.poll() is None:
-                continue
-            if proc.returncode != 0:
-                log.close()
-                del running[name]
-                failed.append(name)
-                print(f"FAILED {name} (exit {proc.returncode}); see {log_dir / name}.log")
-                continue
-            if rest:
-                print(f"{name}: {' '.join(rest[0][1:3])}", flush=True)
-                running[name] = (subprocess.Popen(rest[0], stdout=log, stderr=log, env=env),
-                                 rest[1:], log)  # fmt: skip
-            else:
-                log.close()
-                del running[name]
-                print(f"done {name}", flush=True)
-    return failed
+
+    def start(name: str, cmds: list, log: object) -> None:
+        running[name] = (subprocess.Popen(cmds[0], stdout=log, stderr=log, env=env), cmds[1:], log)
+
+    try:
+        while pending or running:
+            while pending and len(running) < parallel:
+                name, cmds = pending.pop(0)
+                log = open(Path(log_dir) / f"{name}.log", "a")  # noqa: SIM115 - closed at the end
+                print(f"start {name}: {' '.join(cmds[0][1:3])}", flush=True)
+                start(name, cmds, log)
+            time.sleep(poll_s)
+            for name in list(running):
+                proc, rest, log = running[name]
+                if proc.poll() is None:
+                    continue
+                if proc.returncode != 0:
+                    log.close()
+                    del running[name]
+                    failed.append(name)
+                    print(f"FAILED {name} (exit {proc.returncode}); see {log_dir / name}.log")
+                    if stop_on_failure:
+                        pending.clear()
+                        return failed  # the others are terminated below
+                    continue
+                if rest:
+                    print(f"{name}: {' '.join(rest[0][1:3])}", flush=True)
+                    start(name, rest, log)
+                else:
+                    log.close()
+                    del running[name]
+                    print(f"done {name}", flush=True)
+        return failed
+    finally:
+        for proc, _, log in running.values():
+            proc.terminate()
+            proc.wait()
+            log.close()
 
 
 def best_val(run_dir: Path) -> str:
