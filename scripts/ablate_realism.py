@@ -27,6 +27,7 @@ Rows (``configs/scene_realism.yaml`` holds the scene settings of ``all``):
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -125,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     if not args.table_only:
         log_dir = Path("logs/realism")
         log_dir.mkdir(parents=True, exist_ok=True)
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the running rows too
         run_queue(jobs, args.parallel, log_dir)
     footer = f"{args.steps} steps per row ({args.config}, {args.object});"
     names = ["plain", *[n for n in names if n != "plain"]]

@@ -35,6 +35,7 @@ won alone), trained and scored the same way.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -143,6 +144,7 @@ def main(argv: list[str] | None = None) -> None:
         log_dir = Path("logs/ablation")
         log_dir.mkdir(parents=True, exist_ok=True)
         Path(args.results).mkdir(parents=True, exist_ok=True)
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the running rows too
         run_queue({n: _job(n, all_rows[n], args) for n in names}, args.parallel, log_dir)
     text = table(["baseline", *[n for n in names if n != "baseline"]], args)
     print(text)
