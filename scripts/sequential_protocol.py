@@ -72,7 +72,17 @@ def main(argv: list[str] | None = None) -> int:
     same = ("env_kwargs", "files", "candidates", "max_views")
     if any(val_meta[k] != test_meta[k] for k in same):
         p.error("--val, --test: scored with other settings, estimator or candidates")
+    if not 1 <= a.max_moves <= int(test_meta["max_views"]):
+        p.error(f"--max-moves: expected 1..{test_meta['max_views']} (the files' largest subset), "
+                f"got {a.max_moves}")  # fmt: skip
+    if a.live < 0:
+        p.error(f"--live: expected N >= 0 test seeds, got {a.live}")
+    missing = [f for f in a.ppo if not Path(f).is_file()]
+    if missing:
+        p.error(f"--ppo: no file {missing[0]}")
     move_cost = a.move_cost
+    if move_cost is not None and not (np.isfinite(move_cost) and move_cost >= 0):
+        p.error(f"--move-cost: expected a finite cost >= 0 per metre, got {move_cost}")
     if move_cost is None:  # the scored episodes' setting (the env's default 0.1 if not given)
         move_cost = float(test_meta["env_kwargs"].get("move_cost", 0.1))
     names = val_meta["candidates"]

@@ -166,6 +166,11 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     # every policy, played on the live env for the first test seed, returns what the replay did
     live = json.loads((out / "protocol.json").read_text())["live"]
     assert len(live) >= 4 and max(v["max_abs_diff"] for v in live.values()) < 1e-4
+    base = ["--val", str(files["val"]), "--test", str(files["test"]), "--out", str(out)]
+    for bad in (["--max-moves", "3"], ["--live", "-1"], ["--ppo", "nope.zip"],
+                ["--move-cost", "nan"]):  # fmt: skip
+        with pytest.raises(SystemExit):
+            sequential_protocol.main([*base, *bad])
     assert "best fixed pattern" in text and "PPO" in text and "oracle" in text
     assert (out / "success_vs_travel.png").stat().st_size > 0
     table = [line for line in text.splitlines() if line.startswith("|")]
