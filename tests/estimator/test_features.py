@@ -13,16 +13,6 @@ from estimator.features import (
 from estimator.model import EstimatorConfig
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # Small nets gain nothing from a second thread; on a shared 2-core machine OpenMP's
-    # spin-waiting makes 2 threads far slower.
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _net(cfg: EstimatorConfig) -> FeatureNet:
     return FeatureNet(
         num_keypoints=cfg.num_keypoints,

@@ -22,9 +22,7 @@ from estimator.model import (
 )
 from estimator.objects import ObjectModel
 from estimator.types import Estimate, View
-
-EXTENTS = (0.08, 0.06, 0.04)
-
+from tests.estimator.conftest import BOX_EXTENTS as EXTENTS
 
 # ----------------------------------------------------------------------------- synthetic data
 # A box with six coloured faces, drawn with cv2.fillPoly in two pinhole cameras (no MuJoCo).
@@ -107,22 +105,6 @@ def to_batch(model, pairs, K, center_offset=(0.03, -0.02, 0.04)):
         T_ref_obj, torch.as_tensor(pairs["mask_ref"]), torch.as_tensor(pairs["mask_query"])
     )
     return inp, tgt
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # The tiny models gain nothing from a second thread, and on a shared 2-core machine
-    # OpenMP's spin-waiting makes 2 threads 10-30x slower (measured: overfit test 1.7 s with
-    # 1 thread vs 58 s with 2 while other jobs ran).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
-@pytest.fixture(scope="module")
-def box():
-    return ObjectModel.from_mesh(trimesh.creation.box(extents=EXTENTS), name="box", obj_id=3)
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from estimator import geometry, volume
 from estimator.model import EstimatorConfig, ExtraQueries, TwoViewEstimator, inference
-from estimator.objects import ObjectModel
 from estimator.training import TrainConfig, train
 from estimator.training.checkpoints import init_from
 from estimator.types import View
@@ -18,19 +16,6 @@ from estimator.types import View
 sys.path.insert(0, str(Path(__file__).parent))
 from test_model import EXTENTS, intrinsics, make_pairs, render_box, to_batch  # noqa: E402
 from tiny_bop import OBJ_ID, make_tiny_bop  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
-@pytest.fixture(scope="module")
-def box():
-    return ObjectModel.from_mesh(trimesh.creation.box(extents=EXTENTS), name="box", obj_id=3)
 
 
 def _views(B=2, C=3, n=3, seed=0):

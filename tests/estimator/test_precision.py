@@ -7,21 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from estimator import precision
 from estimator.model import EstimatorConfig, TwoViewEstimator
-from estimator.objects import ObjectModel
-from tests.estimator.test_model import EXTENTS, make_pairs, to_batch
+from tests.estimator.test_model import make_pairs, to_batch
 
 needs_bf16 = pytest.mark.skipif(
     not precision.bf16_supported("cpu"), reason="this CPU has no AMX-BF16 / AVX512-BF16 units"
 )
-
-
-@pytest.fixture(scope="module")
-def box():
-    return ObjectModel.from_mesh(trimesh.creation.box(extents=EXTENTS), name="box", obj_id=3)
 
 
 def test_resolve_precision(monkeypatch):
