@@ -1,6 +1,8 @@
 """Table I end to end: data, both models per object, the held-out evaluation, the tables.
 
     python scripts/reproduce_table1.py --objects mug ape duck driller --jobs 2 --out results/table1
+    python scripts/reproduce_table1.py --objects ape can cat driller duck eggbox glue holepuncher \
+        --out results/table1-lmo8    # LM-O's eight objects (issue 16)
 
 For each object, the project's own commands (each resumable, so a killed run goes on where it
 stopped when started again):
@@ -37,8 +39,16 @@ OBJECTS: dict[str, tuple[str, str]] = {
     "ape": ("lmo:1", "_lmo_ape"),
     "duck": ("lmo:9", "_lmo_duck"),
     "driller": ("lmo:8", "_lmo_driller"),
+    # the rest of LM-O's eight (issue 16): configs committed, no models trained yet
+    "can": ("lmo:5", "_lmo_can"),
+    "cat": ("lmo:6", "_lmo_cat"),
+    "eggbox": ("lmo:10", "_lmo_eggbox"),
+    "glue": ("lmo:11", "_lmo_glue"),
+    "holepuncher": ("lmo:12", "_lmo_holepuncher"),
 }
 """name -> (the ``--object`` of the renderers, the configs' suffix)."""
+DEFAULT_OBJECTS = ("mug", "ape", "duck", "driller")
+"""The objects of the shipped Table I (those with trained models)."""
 
 METHODS = ("ours_coarse", "ours", "monocular", "late_fusion_soft_ransac")
 
@@ -75,7 +85,7 @@ def _run_all(commands: list[list[str]], jobs: int, dry: bool, logs: Path) -> Non
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--objects", nargs="+", default=list(OBJECTS), choices=list(OBJECTS))
+    p.add_argument("--objects", nargs="+", default=list(DEFAULT_OBJECTS), choices=list(OBJECTS))
     p.add_argument("--jobs", type=int, default=2, help="processes at a time (one core each)")
     p.add_argument("--out", default="results/table1")
     p.add_argument("--dry-run", action="store_true")
