@@ -55,11 +55,12 @@ class CandidateMoves(gym.Wrapper):
         self.observation_space = env.observation_space["state"]
         self._moves = 0
         self._state: np.ndarray | None = None
+        self._done = False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Reset the live env; the observation is its ``state`` vector."""
         obs, info = self.env.reset(seed=seed, options=options)
-        self._moves = 0
+        self._moves, self._done = 0, False
         self._state = obs["state"]
         return self._state, info
 
@@ -67,6 +68,8 @@ class CandidateMoves(gym.Wrapper):
         """Take candidate ``action``'s view, or stop (``action == C``)."""
         if self._state is None:
             raise RuntimeError("step() called before reset()")
+        if self._done:
+            raise RuntimeError("step() called after the episode ended: call reset() first")
         if isinstance(action, np.ndarray) and action.size == 1:
             action = action.item()
         if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
@@ -77,6 +80,7 @@ class CandidateMoves(gym.Wrapper):
         if a == self.num_candidates and self._moves == 0:  # no view yet: no estimate
             info = {"travel_m": 0.0, "num_views_fused": 0, "is_success": False,
                     "add_or_add_s": float("inf")}  # fmt: skip
+            self._done = True
             return self._state, 0.0, True, False, info
         max_b = float(self.env.unwrapped.max_baseline)
         if a == self.num_candidates:
@@ -85,5 +89,5 @@ class CandidateMoves(gym.Wrapper):
             live = np.append(self.candidates_m[a] / max_b, -1.0).astype(np.float32)
             self._moves += 1
         obs, reward, terminated, truncated, info = self.env.step(live)
-        self._state = obs["state"]
+        self._state, self._done = obs["state"], bool(terminated or truncated)
         return self._state, reward, terminated, truncated, info

@@ -202,6 +202,11 @@ def test_candidate_moves_run_a_replay_policy_on_the_live_env(live):
             assert info_l["is_success"] == info_r["is_success"]
             np.testing.assert_allclose(obs_l, obs_r, atol=1e-5)
         assert term_l or trunc_l
+    wrapped.reset(seed=79)
+    assert wrapped.step(3)[2]  # a stop before any view ends the episode the live env goes on
+    with pytest.raises(RuntimeError, match="ended"):
+        wrapped.step(0)
+    wrapped.reset(seed=79)
     with pytest.raises(ValueError, match="action"):
         wrapped.step(7)
     with pytest.raises(ValueError, match="candidates_m"):
