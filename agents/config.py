@@ -291,12 +291,16 @@ class DQNConfig(RunSettings):
 _CONFIGS: dict[str, type[RunSettings]] = {"PPO": PPOConfig, "DQN": DQNConfig}
 
 
-def config_from_dict(data: dict[str, Any], env_id: str | None = None) -> RunSettings:
+def config_from_dict(
+    data: dict[str, Any], env_id: str | None = None, overrides: dict[str, Any] | None = None
+) -> RunSettings:
     """Build a ``PPOConfig`` or ``DQNConfig`` from an rl-zoo style ``{env_id: {key: value}}``.
 
     Args:
         data: the parsed YAML document.
         env_id: which top-level key to use; None: the only one.
+        overrides: keys set over the env id's mapping before it is checked (an unknown key
+            or a bad value is refused as in the file).
 
     Returns:
         The config (``algo`` in the mapping picks the class; default PPO).
@@ -317,7 +321,7 @@ def config_from_dict(data: dict[str, Any], env_id: str | None = None) -> RunSett
         raise ValueError(
             f"config[{env_id!r}]: expected a mapping, got {type(data[env_id]).__name__}"
         )
-    body = dict(data[env_id] or {})
+    body = {**(data[env_id] or {}), **(overrides or {})}
     algo = body.pop("algo", "PPO")
     if algo not in _CONFIGS:
         raise ValueError(f"config[{env_id!r}].algo: expected one of {sorted(_CONFIGS)}, got "
@@ -342,15 +346,8 @@ def load_config(
     Args:
         path: the YAML file.
         env_id: which top-level key to use; None: the only one.
-        overrides: keys set over the env id's mapping before it is checked (an unknown key
-            or a bad value is refused as in the file).
+        overrides: keys set over the env id's mapping (see ``config_from_dict``).
     """
     with open(path) as f:
         data = yaml.safe_load(f)
-    if overrides:
-        if not isinstance(data, dict) or not data:
-            return config_from_dict(data, env_id)  # its error
-        key = env_id if env_id is not None else (next(iter(data)) if len(data) == 1 else None)
-        if key in data and isinstance(data[key] or {}, dict):
-            data = {**data, key: {**(data[key] or {}), **overrides}}
-    return config_from_dict(data, env_id)
+    return config_from_dict(data, env_id, overrides)

@@ -21,6 +21,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "ensure_writable_dir",
+    "parse_setting",
     "sha256_file",
 ]
 
@@ -113,3 +114,23 @@ def sha256_file(path: str | os.PathLike) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def parse_setting(text: str) -> tuple[str, Any]:
+    """A command line's ``KEY=VALUE``: (key, the value read with ``yaml.safe_load``).
+
+    ``steps=200`` -> ("steps", 200); ``data=[a, b]`` -> ("data", ["a", "b"]);
+    ``lr=lin_3e-4`` -> ("lr", "lin_3e-4").
+
+    Raises:
+        ValueError: without ``=`` or a key ("expected key=value"), or a value YAML cannot read.
+    """
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ValueError("expected key=value")
+    try:
+        return key.strip(), yaml.safe_load(value)
+    except yaml.YAMLError as e:
+        raise ValueError(f"not a YAML value ({e})") from None

@@ -11,20 +11,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-import yaml
-
 from agents.train import load_config, train
+from estimator.io import parse_setting
 
 
 def _setting(text: str) -> tuple[str, object]:
     """``KEY=VALUE`` -> (key, the value read as YAML: ``0.01``, ``[64, 64]``, ``lin_3e-4``)."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     try:
-        return key.strip(), yaml.safe_load(value)
-    except yaml.YAMLError as e:
-        raise argparse.ArgumentTypeError(f"{key}: not a YAML value ({e})") from None
+        return parse_setting(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{text!r}: {e}") from None
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -13,18 +13,18 @@ import argparse
 import os
 import sys
 
-import yaml
-
+from estimator.io import parse_setting
 from estimator.training import load_config, train
 
 
 def parse_overrides(items: list[str]) -> dict:
     out = {}
     for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"override {item!r}: expected key=value")
-        out[key.strip()] = yaml.safe_load(value)
+        try:
+            key, value = parse_setting(item)
+        except ValueError as e:
+            raise SystemExit(f"override {item!r}: {e}") from None
+        out[key] = value
     return out
 
 

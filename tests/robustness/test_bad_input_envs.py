@@ -187,6 +187,8 @@ def test_train_cli_bad_override(tmp_path):
     (tmp_path / "c.yaml").write_text("steps: 2\n")
     with pytest.raises(SystemExit, match="override 'steps': expected key=value"):
         train_estimator.main(["--config", str(tmp_path / "c.yaml"), "steps"])
+    with pytest.raises(SystemExit, match="override 'steps=\\[1': not a YAML value"):
+        train_estimator.main(["--config", str(tmp_path / "c.yaml"), "steps=[1"])
     with pytest.raises(ValueError, match=r"unknown TrainConfig keys \['stepz'\]"):
         train_estimator.main(["--config", str(tmp_path / "c.yaml"), "stepz=3"])
 
