@@ -59,22 +59,30 @@ MOVE_FRACTIONS: tuple[float, ...] = (1 / 6, 1 / 3, 2 / 3, 1.0)
 of ``TabletopDiscreteEnv``."""
 
 
-def split_seeds(split: str, n_episodes: int) -> list[int]:
+def split_seeds(split: str, n_episodes: int, start: int = 0) -> list[int]:
     """The reset seeds of a protocol split.
 
     Args:
         split: ``"val"`` or ``"test"``.
         n_episodes: episodes in the split (1 to ``MAX_EPISODES_PER_SPLIT``).
+        start: index of the first episode: ``start > 0`` draws episodes no earlier run with
+            fewer than ``start`` episodes has scored (a fresh test split).
 
     Returns:
-        ``n_episodes`` seeds, disjoint from the other split's and from training's.
+        ``n_episodes`` seeds (episodes ``start`` to ``start + n_episodes - 1``), disjoint from
+        the other split's and from training's.
     """
     offsets = {"val": VAL_SEED_OFFSET, "test": TEST_SEED_OFFSET}
     if split not in offsets:
         raise ValueError(f"split: expected 'val' or 'test', got {split!r}")
-    if not 1 <= n_episodes <= MAX_EPISODES_PER_SPLIT:
-        raise ValueError(f"n_episodes: expected 1 to {MAX_EPISODES_PER_SPLIT}, got {n_episodes!r}")
-    return [offsets[split] + i for i in range(n_episodes)]
+    if isinstance(start, bool) or not isinstance(start, int) or start < 0:
+        raise ValueError(f"start: expected an int >= 0, got {start!r}")
+    if not 1 <= n_episodes <= MAX_EPISODES_PER_SPLIT - start:
+        raise ValueError(
+            f"n_episodes: expected 1 to {MAX_EPISODES_PER_SPLIT - start} (start {start}), "
+            f"got {n_episodes!r}"
+        )
+    return [offsets[split] + start + i for i in range(n_episodes)]
 
 
 def fixed_moves(

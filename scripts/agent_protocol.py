@@ -68,6 +68,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--scorer", default=None, help="a candidate scorer (scripts/train_scorer.py)")
     p.add_argument("--val-episodes", type=int, default=200)
     p.add_argument("--test-episodes", type=int, default=300)
+    p.add_argument(
+        "--test-start",
+        type=int,
+        default=0,
+        help="index of the first test episode (seeds 30,000,000 + start + i): a start past "
+        "an earlier run's episodes gives a fresh test split",
+    )
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--n-boot", type=int, default=2000)
     p.add_argument("--out", default="results/agent-protocol")
@@ -103,7 +110,10 @@ def main(argv: list[str] | None = None) -> None:
         recs = run_scoring(val_seeds, moves=moves, cache=out / "val-moves.json", **common)
         print(move_headroom(recs, list(moves)))
         return
-    test_seeds = split_seeds("test", args.test_episodes)
+    try:
+        test_seeds = split_seeds("test", args.test_episodes, start=args.test_start)
+    except ValueError as err:
+        p.error(f"--test-episodes/--test-start: {err}")
     scored = {}
     for split, seeds in (("val", val_seeds), ("test", test_seeds)):
         print(f"{split}: {len(moves)} fixed moves and {list(specs)} x {len(seeds)} episodes")

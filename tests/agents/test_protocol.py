@@ -21,6 +21,7 @@ from agents.episode_scoring import (
 from agents.make_env import load_env_kwargs
 from agents.policies import FixedPolicy, RandomPolicy, discrete_candidates
 from agents.protocol import (
+    MAX_EPISODES_PER_SPLIT,
     TEST_SEED_OFFSET,
     VAL_SEED_OFFSET,
     best_fixed,
@@ -54,6 +55,13 @@ def test_split_seeds_are_disjoint_and_checked():
         split_seeds("train", 3)
     with pytest.raises(ValueError, match="n_episodes"):
         split_seeds("val", 0)
+    fresh = split_seeds("test", 1600, start=600)  # a fresh test split after a 600-episode run
+    assert fresh[0] == TEST_SEED_OFFSET + 600 and len(fresh) == 1600
+    assert not set(fresh) & set(split_seeds("test", 600)) and not set(fresh) & set(val)
+    with pytest.raises(ValueError, match="start"):
+        split_seeds("test", 3, start=-1)
+    with pytest.raises(ValueError, match="n_episodes"):  # would run into the next split's seeds
+        split_seeds("val", 10, start=MAX_EPISODES_PER_SPLIT - 5)
 
 
 def test_fixed_moves_lengths_names_and_the_discrete_envs_candidates():
