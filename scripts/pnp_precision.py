@@ -127,9 +127,14 @@ def main(argv: list[str] | None = None) -> None:
         ),  # fmt: skip
         "",
         f"PVNet ({a.pvnet}): found {100 * found.mean():.1f} %; keypoint error of a view (the "
-        f"median over its keypoints), crop px: median {np.median(err[found]):.2f}, "
-        f"quartiles {np.quantile(err[found], 0.25):.2f} / {np.quantile(err[found], 0.75):.2f}; "
-        f"PnP of its keypoints: {pv.format()} %",
+        "median over its keypoints), crop px: "
+        + (
+            f"median {np.median(err[found]):.2f}, quartiles {np.quantile(err[found], 0.25):.2f}"
+            f" / {np.quantile(err[found], 0.75):.2f}"
+            if found.any()
+            else "none (nothing found)"
+        )
+        + f"; PnP of its keypoints: {pv.format()} %",
         f"crop px per image px: median {np.median(rows['scale']):.2f}",
     ]
     text = "\n".join(lines)
