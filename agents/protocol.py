@@ -264,6 +264,8 @@ class ProtocolResult(NamedTuple):
             policy's checkpoint or setting is to be chosen, never on test).
         n_val: validation episodes.
         n_test: test episodes.
+        between: ``(a, b, reward, success)`` for each requested pair of policies: ``a - b``
+            paired over the test episodes (e.g. PPO against the candidate scorer).
     """
 
     best_fixed: str
@@ -272,6 +274,7 @@ class ProtocolResult(NamedTuple):
     val_rows: list[PolicyRow]
     n_val: int
     n_test: int
+    between: list[tuple[str, str, Interval, Interval]] = []
 
 
 def summarise(
@@ -280,12 +283,14 @@ def summarise(
     move_names: Sequence[str],
     policy_names: Sequence[str],
     n_boot: int = 2000,
+    between: Sequence[tuple[str, str]] = (),
 ) -> ProtocolResult:
     """The best fixed move chosen on ``val`` and every policy scored on ``test``.
 
     Rows: each policy, the best fixed move (chosen on validation), the best fixed move on the
     test episodes themselves (labelled as such: chosen on the episodes it is scored on), and
-    the oracle. Comparisons: each policy against the validation-chosen fixed move.
+    the oracle. Comparisons: each policy against the validation-chosen fixed move, and each
+    ``(a, b)`` of ``between`` (policies or fixed moves) against each other.
     """
     if not val or not test:
         raise ValueError(f"val, test: expected episodes in both, got {len(val)} and {len(test)}")
@@ -338,7 +343,15 @@ def summarise(
                 paired_difference(r, test_best_r, seeds, n_boot),
             )
         )
-    return ProtocolResult(chosen, rows, comparisons, val_rows, len(val), len(test))
+    pairs = []
+    for a, b in between:
+        for n in (a, b):
+            if n not in policy_names and n not in move_names:
+                raise ValueError(f"between: {n!r} is neither a scored policy nor a fixed move")
+        ra, rb, sa, sb = of(a)["reward"], of(b)["reward"], of(a)["success"], of(b)["success"]
+        pairs.append((a, b, paired_difference(ra, rb, seeds, n_boot),
+                      paired_difference(sa, sb, seeds, n_boot)))  # fmt: skip
+    return ProtocolResult(chosen, rows, comparisons, val_rows, len(val), len(test), pairs)
 
 
 def format_markdown(result: ProtocolResult) -> str:
@@ -363,6 +376,10 @@ def format_markdown(result: ProtocolResult) -> str:
         gap = "n/a (no gap)" if np.isnan(g.value) else g.format(100.0, 0) + " %"
         lines.append(f"| {c.name} | {c.reward.format(1.0, 3)} | {c.success.format()} | {gap} | "
                      f"{c.reward_vs_test_best.format(1.0, 3)} |")  # fmt: skip
+    if result.between:
+        lines += ["", "| paired difference (test) | reward | success (points) |", "|---|---|---|"]
+        for a, b, r, s in result.between:
+            lines.append(f"| {a} - {b} | {r.format(1.0, 3)} | {s.format()} |")
     lines += ["", f"| on the {result.n_val} validation episodes | mean reward | success (%) |",
               "|---|---|---|"]  # fmt: skip
     for r in result.val_rows:

@@ -75,6 +75,14 @@ def main(argv: list[str] | None = None) -> None:
         help="index of the first test episode (seeds 30,000,000 + start + i): a start past "
         "an earlier run's episodes gives a fresh test split",
     )
+    p.add_argument(
+        "--compare",
+        nargs="*",
+        default=[],
+        metavar="A:B",
+        help="paired differences A - B over the test episodes (policies or fixed moves, "
+        "e.g. ppo_discrete:scorer)",
+    )
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--n-boot", type=int, default=2000)
     p.add_argument("--out", default="results/agent-protocol")
@@ -87,6 +95,12 @@ def main(argv: list[str] | None = None) -> None:
                    help="score the fixed moves on the validation episodes only and print how "
                         "much the choice of move matters there (no policy, no test)")  # fmt: skip
     args = p.parse_args(argv)
+    between = []
+    for c in args.compare:
+        a, sep, b = c.partition(":")
+        if not (sep and a and b):
+            p.error(f"--compare: expected A:B, got {c!r}")
+        between.append((a, b))
     env_kwargs = load_env_kwargs(args.env_config, estimator=args.estimator, object=args.object)
     moves = env_fixed_moves(env_kwargs)  # builds the env once: bad settings fail here
     specs = {"random": PolicySpec("random"), "heuristic": PolicySpec("heuristic")}
@@ -97,6 +111,10 @@ def main(argv: list[str] | None = None) -> None:
             if not Path(path).exists():
                 p.error(f"--{name.replace('_', '-')}: no file {path}")
             specs[name] = PolicySpec(name, path)
+    for a, b in between:  # before an hour of fixed moves, not after
+        for n in (a, b):
+            if n not in specs and n not in moves:
+                p.error(f"--compare: {n!r} is none of the policies {list(specs)} or fixed moves")
     for spec in specs.values():  # before an hour of fixed moves, not after
         try:
             check_training_env(spec, env_kwargs)
@@ -123,7 +141,11 @@ def main(argv: list[str] | None = None) -> None:
             groups.append(run_scoring(seeds, moves={}, specs={name: spec}, cache=cache, **common))
         scored[split] = _merge(groups)
     val, test = scored["val"], scored["test"]
-    result = summarise(val, test, list(moves), list(specs), n_boot=args.n_boot)
+    try:
+        result = summarise(val, test, list(moves), list(specs), n_boot=args.n_boot,
+                           between=between)  # fmt: skip
+    except ValueError as err:
+        p.error(f"--compare: {err}")
     text = format_markdown(result)
     elapsed = time.perf_counter() - start
     print(text)
@@ -153,6 +175,10 @@ def main(argv: list[str] | None = None) -> None:
                 }
                 for c in result.comparisons
             ],  # fmt: skip
+            "between": [
+                {"a": a, "b": b, "reward": r._asdict(), "success": s._asdict()}
+                for a, b, r, s in result.between
+            ],
             "val_seeds": [val_seeds[0], val_seeds[-1]],
             "test_seeds": [test_seeds[0], test_seeds[-1]],
             "elapsed_s": elapsed,

@@ -108,6 +108,13 @@ def test_best_fixed_is_chosen_on_validation_and_the_table_says_so():
     assert "0.60 [0.60, 0.60] cm | 0.100 [0.100, 0.100] m" in text
     with pytest.raises(ValueError, match="disjoint"):
         summarise(val, val, ["a", "b"], [], n_boot=10)
+    # paired differences between policies (or fixed moves): p - b = -0.2 on every episode
+    res = summarise(val, test, ["a", "b"], ["p"], n_boot=50, between=[("p", "b")])
+    ((a, b, r, _),) = res.between
+    assert (a, b) == ("p", "b") and r.value == pytest.approx(-0.2) and r.n == 5
+    assert "| p - b | -0.200 [-0.200, -0.200] |" in format_markdown(res)
+    with pytest.raises(ValueError, match="between"):
+        summarise(val, test, ["a", "b"], ["p"], n_boot=10, between=[("p", "q")])
 
 
 def test_move_headroom_counts_what_the_choice_of_move_can_win():
