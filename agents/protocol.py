@@ -274,7 +274,7 @@ class ProtocolResult(NamedTuple):
     val_rows: list[PolicyRow]
     n_val: int
     n_test: int
-    between: list[tuple[str, str, Interval, Interval]] = []
+    between: tuple[tuple[str, str, Interval, Interval], ...] = ()
 
 
 def summarise(
@@ -351,7 +351,7 @@ def summarise(
         ra, rb, sa, sb = of(a)["reward"], of(b)["reward"], of(a)["success"], of(b)["success"]
         pairs.append((a, b, paired_difference(ra, rb, seeds, n_boot),
                       paired_difference(sa, sb, seeds, n_boot)))  # fmt: skip
-    return ProtocolResult(chosen, rows, comparisons, val_rows, len(val), len(test), pairs)
+    return ProtocolResult(chosen, rows, comparisons, val_rows, len(val), len(test), tuple(pairs))
 
 
 def format_markdown(result: ProtocolResult) -> str:
