@@ -29,9 +29,12 @@ from pathlib import Path
 import numpy as np
 
 
-def _crop_scale(K: np.ndarray, z: float, diameter: float, roi_scale: float, crop_h: int) -> float:
-    """Crop pixels per full-image pixel for a crop ``roi_scale * diameter`` high at depth z."""
-    return crop_h / (roi_scale * diameter * K[1, 1] / z)
+def _pnp_succeeds(kp2d: np.ndarray, kp_obj: np.ndarray, K: np.ndarray, T_gt, scorer) -> bool:
+    """The PVNet baseline's PnP of (N, 2) keypoints; True when its ADD(-S) < 0.1 d."""
+    from estimator.baselines.pnp import monocular_pnp
+
+    pnp = monocular_pnp(kp2d, kp_obj, K)
+    return pnp.found and bool(scorer.success(scorer.error(pnp.T_cam_obj, T_gt)))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -57,20 +60,20 @@ def main(argv: list[str] | None = None) -> None:
 
     from estimator import metrics
     from estimator.baselines import MonocularBaseline
-    from estimator.baselines.pnp import monocular_pnp
     from estimator.evaluation.intervals import bootstrap_mean
     from estimator.evaluation.splits import check_split_object, index_split, load_pair
-    from estimator.geometry import transform_points
+    from estimator.geometry import project, transform_points
     from estimator.io import atomic_write_json, atomic_write_text
     from estimator.loading import load_estimator
+    from estimator.roi import reference_box
 
     torch.set_num_threads(1)
     pvnet = load_estimator(a.pvnet)
     if pvnet.config.objective != "pvnet":
         p.error(f"--pvnet: expected a 'pvnet' objective network, got {pvnet.config.objective!r}")
     base = MonocularBaseline(pvnet)
-    kp_obj = base.keypoints_obj  # (N, 3)
-    cfg = pvnet.config
+    kp_obj = base.keypoints_obj  # (N, 3), the centre last
+    spec, crop_h = pvnet.roi_spec, pvnet.config.image_height
     rng = np.random.default_rng(a.seed)
     rows: dict[str, list] = {"group": [], "scale": [], "kp_err_crop": [], "pvnet_success": []}
     noisy_success: dict[float, list[float]] = {s: [] for s in a.sigmas}
@@ -87,29 +90,28 @@ def main(argv: list[str] | None = None) -> None:
             T_gt = np.asarray(pair.T_ref_obj, np.float64)
             K = np.asarray(pair.ref.K, np.float64)
             kp_cam = transform_points(T_gt, kp_obj)  # (N, 3)
-            kp_gt = kp_cam[:, :2] / kp_cam[:, 2:] @ K[:2, :2].T + K[:2, 2]  # (N, 2)
-            z = float(kp_cam[-1, 2])  # the centre keypoint's depth
-            scale = _crop_scale(K, z, float(obj.diameter), cfg.roi_scale, cfg.image_height)
+            kp_gt, _ = project(kp_cam, K)  # (N, 2)
+            box = reference_box(kp_cam[-1], K, spec)  # the crop at the true centre
+            scale = crop_h / (box[3] - box[1])  # crop pixels per image pixel
             noise = rng.standard_normal(kp_gt.shape)  # one draw, scaled for every sigma
             noise_norm.append(float(np.median(np.linalg.norm(noise, axis=1))))
             for s in a.sigmas:
-                pnp = monocular_pnp(kp_gt + noise * s / scale, kp_obj, K)
-                ok = pnp.found and scorer.success(scorer.error(pnp.T_cam_obj, T_gt), 0.1)
-                noisy_success[s].append(float(ok))
+                noisy_success[s].append(
+                    float(_pnp_succeeds(kp_gt + noise * s / scale, kp_obj, K, T_gt, scorer))
+                )
             ref = base.encode_reference(pair.ref)
             vote = base._vote(ref.features, K)
             if vote is None or not vote.found:
                 err, ok = np.inf, False
             else:
                 err = float(np.median(np.linalg.norm(vote.keypoints - kp_gt, axis=1))) * scale
-                pnp = monocular_pnp(vote.keypoints, kp_obj, K)
-                ok = pnp.found and scorer.success(scorer.error(pnp.T_cam_obj, T_gt), 0.1)
+                ok = _pnp_succeeds(vote.keypoints, kp_obj, K, T_gt, scorer)
             rows["group"].append(f"{split.name}/{pair.ref.scene_id}")
             rows["scale"].append(scale)
             rows["kp_err_crop"].append(err)
             rows["pvnet_success"].append(float(ok))
     groups = rows["group"]
-    curve = {s: bootstrap_mean(v, groups, a.n_boot)._asdict() for s, v in noisy_success.items()}
+    curve = {s: bootstrap_mean(v, groups, a.n_boot) for s, v in noisy_success.items()}
     err = np.asarray(rows["kp_err_crop"])
     found = np.isfinite(err)
     pv = bootstrap_mean(rows["pvnet_success"], groups, a.n_boot)
@@ -121,9 +123,7 @@ def main(argv: list[str] | None = None) -> None:
         "| ADD(-S) < 0.1 d, % [95 % CI] |",
         "|---|---|---|",
         *(
-            f"| {s:g} | {s * np.median(noise_norm):.2f} "
-            f"| {bootstrap_mean(noisy_success[s], groups, a.n_boot).format()} |"
-            for s in a.sigmas
+            f"| {s:g} | {s * np.median(noise_norm):.2f} | {curve[s].format()} |" for s in a.sigmas
         ),  # fmt: skip
         "",
         f"PVNet ({a.pvnet}): found {100 * found.mean():.1f} %; keypoint error of a view (the "
@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> None:
             "pvnet": a.pvnet,
             "data": a.data,
             "seed": a.seed,
-            "curve": {str(s): v for s, v in curve.items()},
+            "curve": {str(s): v._asdict() for s, v in curve.items()},
             "pvnet_success": pv._asdict(),
             "pvnet_found": float(found.mean()),
             "pvnet_kp_err_crop_px": [None if not np.isfinite(e) else float(e) for e in err],

@@ -37,9 +37,8 @@ def test_exact_keypoints_always_succeed_and_noise_costs(tmp_path, capsys, one_th
     assert res["curve"]["0.0"]["n"] == len(res["groups"]) == 3  # one per adjacent pair
     assert "| 0 | 0.00 | 100.0" in capsys.readouterr().out
     assert (out / "pnp_precision.md").is_file()
+    TwoViewEstimator(EstimatorConfig.preset("tiny"), tiny_object()).save(tmp_path / "est.pt")
     with pytest.raises(SystemExit):  # an estimator of the two-view objective is refused
-        est = TwoViewEstimator(EstimatorConfig.preset("tiny"), tiny_object())
-        est.save(tmp_path / "est.pt")
         mod.main(["--pvnet", str(tmp_path / "est.pt"), "--data", str(root / "test")])
     with pytest.raises(SystemExit):
         mod.main(["--pvnet", str(pv_path), "--data", str(root / "test"), "--sigmas", "-1"])
