@@ -8,11 +8,13 @@ Every row renders the training splits (``train``, ``train_occluded``, ``val`` of
 ``SceneConfig`` settings into ``<data>/<row>``, trains the estimator config with the row's
 ``TrainConfig`` changes into ``<runs>/<row>``, and scores it (ours coarse + fine, and coarse
 only) on the real development pairs (``--real``) and the plain held-out renders
-(``<plain-data>/test``, ``test_occluded``) into ``<results>/<row>``. Rows whose scene equals
-the plain one train on ``--plain-data`` itself. A finished step is not redone (renders
-resume scene by scene, training from ``last.pt``). The table (each split's accuracy with its
-95 % interval and the paired difference to ``plain``) is printed and written to
-``<results>/table.md``.
+(``<plain-data>/test``, ``test_occluded``) into ``<results>/<row>``, and its localisation on
+the real pairs (``scripts/evaluate_real_dev.py``: mask IoU, centroid error) beside it. Rows
+whose scene equals the plain one train on ``--plain-data`` itself. A finished step is not
+redone (renders resume scene by scene, training from ``last.pt``). The table (each split's
+accuracy with its 95 % interval and the paired difference to ``plain``) is printed and
+written to ``<results>/table.md``, with the localisation's table under it (where every
+row's real-frame pose accuracy is 0 %, the localisation still tells the rows apart).
 
 Rows (``configs/scene_realism.yaml`` holds the scene settings of ``all``):
   plain            the shipped models' renders and training
@@ -33,7 +35,13 @@ from pathlib import Path
 
 import yaml
 
-from estimator.evaluation.ablation import ablation_table, run_queue, train_command
+from estimator.evaluation.ablation import (
+    LOCALISATION_FILE,
+    ablation_table,
+    localisation_table,
+    run_queue,
+    train_command,
+)
 from estimator.io import atomic_write_text
 
 REALISM = "configs/scene_realism.yaml"
@@ -93,6 +101,11 @@ def _job(name: str, scene: dict, train: dict, args: argparse.Namespace) -> list[
                      "--checkpoint", str(run_dir / "estimator.pt"), "--data", args.real,
                      *held_out, "--out", str(res_dir), "--methods", "ours_coarse", "ours",
                      "--hard-cases", "0", "--no-progress-bar"])  # fmt: skip
+    if not (res_dir / LOCALISATION_FILE).exists():
+        cmds.append([sys.executable, "scripts/evaluate_real_dev.py",
+                     "--estimator", str(run_dir / "estimator.pt"), "--object", args.object,
+                     "--scene", str(Path(args.real) / "000002"),
+                     "--json", str(res_dir / LOCALISATION_FILE)])  # fmt: skip
     return cmds
 
 
@@ -131,6 +144,8 @@ def main(argv: list[str] | None = None) -> None:
     footer = f"{args.steps} steps per row ({args.config}, {args.object});"
     names = ["plain", *[n for n in names if n != "plain"]]
     text = ablation_table(names, Path(args.results), Path(args.runs), "plain", args.n_boot, footer)
+    loc = localisation_table(names, Path(args.results), "plain", args.n_boot)
+    text += f"\n{loc}" if loc else ""
     print(text)
     atomic_write_text(Path(args.results) / "table.md", text)
 

@@ -6,6 +6,8 @@ order (render, train, evaluate), each skipped by its script when its output exis
 ``run_queue`` runs ``parallel`` rows at once, one torch thread each by default.
 ``ablation_table`` scores every evaluated row against the baseline row on the same pairs:
 each split's ADD(-S) < 0.1 d with its 95 % bootstrap interval and the paired difference.
+``localisation_table`` does the same for the localisation on real frames (mask IoU, centre
+within 10 px), which tells rows apart where every row's pose accuracy is still 0 %.
 """
 
 from __future__ import annotations
@@ -18,9 +20,26 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from estimator.evaluation.compare import compare, load_per_pair
 
-__all__ = ["ablation_table", "best_val", "merge_overrides", "run_queue", "train_command"]
+__all__ = [
+    "CENTRE_PX",
+    "LOCALISATION_FILE",
+    "ablation_table",
+    "best_val",
+    "localisation_table",
+    "merge_overrides",
+    "run_queue",
+    "train_command",
+]
+
+LOCALISATION_FILE = "real_dev_localisation.json"
+"""A row's ``scripts/evaluate_real_dev.py --json`` output, beside its ``results.json``."""
+
+CENTRE_PX = 10.0
+"""A real-frame localisation counts as on the object within this centroid error (px at 160x120)."""
 
 
 def merge_overrides(base: Mapping, *changes: Mapping) -> dict:
@@ -191,3 +210,68 @@ def ablation_table(
         "paired on the same pairs."
     )
     return "\n".join(lines) + "\n"
+
+
+def _localisation(path: Path) -> dict[tuple[int, int], tuple[float, float, float]]:
+    """``{(ref, query): (mask IoU, centre within CENTRE_PX, centroid px)}`` of one row."""
+    pairs = json.loads(Path(path).read_text())["pairs"]
+    return {
+        (int(p["ref"]), int(p["query"])): (
+            float(p["mask_iou"]),
+            float(float(p["center_px"]) < CENTRE_PX),
+            float(p["center_px"]),
+        )
+        for p in pairs
+    }
+
+
+def localisation_table(
+    names: Sequence[str], results_dir: Path, baseline: str = "baseline", n_boot: int = 2000
+) -> str:
+    """The markdown table of each row's localisation on the real pairs vs ``baseline``.
+
+    Args:
+        names: the rows, in table order (``baseline`` among them).
+        results_dir: ``<row>/real_dev_localisation.json`` (``LOCALISATION_FILE``) per row.
+        baseline: the row the differences are taken against (on the pairs both have).
+        n_boot: bootstrap resamples (grouped by reference frame).
+
+    Returns:
+        The table, or ``""`` when the baseline has no localisation file yet.
+    """
+    from estimator.evaluation.intervals import bootstrap_mean
+
+    base_path = Path(results_dir) / baseline / LOCALISATION_FILE
+    if not base_path.exists():
+        return ""
+    base = _localisation(base_path)
+    body = []
+    for name in names:
+        path = Path(results_dir) / name / LOCALISATION_FILE
+        if not path.exists():
+            continue
+        row = _localisation(path)
+        keys = sorted(set(row) & set(base))
+        if not keys:
+            continue
+        groups = [k[0] for k in keys]
+        cells = []
+        for i, (scale, digits) in enumerate(((1.0, 2), (100.0, 1))):  # IoU, within (%)
+            a = np.array([row[k][i] for k in keys])
+            b = np.array([base[k][i] for k in keys])
+            cells.append(bootstrap_mean(a, groups, n_boot).format(scale, digits))
+            diff = bootstrap_mean(a - b, groups, n_boot).format(scale, digits)
+            cells.append("-" if name == baseline else diff)
+        centre = np.array([row[k][2] for k in keys])
+        cells.append(f"{np.median(centre):.1f}")
+        body.append(f"| {name} | {len(keys)} | " + " | ".join(cells) + " |")
+    return "\n".join([
+        f"Localisation on the real pairs (the reference image's mask vs the object's silhouette; "
+        f"centre: the mask's centroid within {CENTRE_PX:.0f} px of the object's at 160x120):",
+        "",
+        f"| row | pairs | mask IoU | vs {baseline} | centre within {CENTRE_PX:.0f} px (%) "
+        f"| vs {baseline} (points) | median centroid error (px) |",
+        "|---|---|---|---|---|---|---|",
+        *body,
+        "",
+    ])  # fmt: skip

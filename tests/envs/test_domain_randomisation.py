@@ -185,3 +185,7 @@ def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):
             args.plain_data if not scene else str(tmp_path / "d" / name)
         )
         assert (tc.photometric().jpeg_prob > 0) == (name in ("sensor", "all"))
+        loc = next(c for c in cmds if "scripts/evaluate_real_dev.py" in c)  # after the training
+        assert cmds.index(loc) > cmds.index(train_cmd)
+        assert loc[loc.index("--estimator") + 1] == str(tmp_path / "r" / name / "estimator.pt")
+        assert loc[loc.index("--json") + 1].startswith(str(tmp_path / "res" / name))

@@ -36,3 +36,31 @@ def test_stop_on_failure_terminates_the_running_rows(tmp_path):
     assert failed == ["bad"]
     assert time.monotonic() - t0 < 20  # the sleeper was terminated, "later" never started
     assert not marker.exists() and not (tmp_path / "logs" / "later.log").exists()
+
+
+def test_localisation_table_pairs_rows_with_the_baseline_on_shared_pairs(tmp_path):
+    """IoU and centre-within-10-px per row, differences on the pairs both rows scored;
+    a pair never localised (centroid error inf) counts as a miss, not as a NaN."""
+    import json
+    import math
+
+    from estimator.evaluation.ablation import LOCALISATION_FILE, localisation_table
+
+    def write(row, pairs):
+        (tmp_path / row).mkdir()
+        recs = [{"ref": r, "query": q, "mask_iou": iou, "center_px": c} for r, q, iou, c in pairs]
+        (tmp_path / row / LOCALISATION_FILE).write_text(json.dumps({"pairs": recs}))
+
+    write("plain", [(0, 1, 0.0, 40.0), (2, 3, 0.2, 5.0), (4, 5, 0.0, math.inf)])
+    write("texture", [(0, 1, 0.5, 3.0), (2, 3, 0.4, 8.0), (9, 9, 1.0, 0.0)])  # (9, 9) unshared
+    text = localisation_table(["plain", "texture", "missing"], tmp_path, "plain", n_boot=200)
+    rows = {line.split("|")[1].strip(): line for line in text.splitlines() if line.startswith("| ")}
+    assert set(rows) == {"row", "plain", "texture"}
+    plain = [c.strip() for c in rows["plain"].split("|")[2:-1]]
+    tex = [c.strip() for c in rows["texture"].split("|")[2:-1]]
+    assert plain[0] == "3" and tex[0] == "2"  # texture: only the pairs plain has too
+    assert plain[1].startswith("0.07 ") and plain[3].startswith("33.3 ") and plain[2] == "-"
+    assert tex[1].startswith("0.45 ") and tex[3].startswith("100.0 ")
+    assert tex[2].startswith("0.35 ") and tex[4].startswith("50.0 ")  # paired on (0,1), (2,3)
+    assert plain[5] == "40.0" and tex[5] == "5.5"  # medians; inf is the largest
+    assert localisation_table(["texture"], tmp_path, "absent") == ""
