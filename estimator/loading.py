@@ -49,6 +49,7 @@ def load_estimator(
     analytic_config: Any = None,
     map_location: str = "cpu",
     precision: str | None = None,
+    localisation: str | None = None,
 ) -> PoseEstimator:
     """Load or build an estimator from a spec (see the module docstring).
 
@@ -66,6 +67,9 @@ def load_estimator(
             for a network's convolutions (:mod:`estimator.precision`); None keeps the
             estimator's own (``"auto"`` for a loaded checkpoint). The surrogate has no network
             and ignores it.
+        localisation: ``"reference"`` or ``"two-view"``: which views pick the object's mask
+            component (``TwoViewEstimator.set_localisation``); None keeps the estimator's own
+            (``"reference"`` for a loaded checkpoint). The surrogate ignores it.
 
     Returns:
         The estimator, in eval mode for a network.
@@ -77,6 +81,8 @@ def load_estimator(
         from estimator.precision import check_precision
 
         check_precision(precision)  # a clear error for a bad value, whatever the estimator
+    if localisation is not None and localisation not in ("reference", "two-view"):
+        raise ValueError(f"localisation: expected 'reference' or 'two-view', got {localisation!r}")
     if isinstance(spec, str) and spec == ANALYTIC:
         if object_model is None:
             raise ValueError("object_model: the analytic surrogate needs the target object")
@@ -102,6 +108,10 @@ def load_estimator(
         set_precision = getattr(est, "set_precision", None)  # networks only
         if set_precision is not None:
             set_precision(precision)
+    if localisation is not None:
+        set_localisation = getattr(est, "set_localisation", None)  # networks only
+        if set_localisation is not None:
+            set_localisation(localisation)
     return est
 
 

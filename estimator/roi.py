@@ -40,6 +40,7 @@ __all__ = [
     "crop_mask",
     "jitter_center",
     "mask_region",
+    "mask_regions",
     "query_box",
     "reference_box",
     "whole_image_box",
@@ -54,12 +55,14 @@ class Region(NamedTuple):
         box: (u0, v0, u1, v1) bounding box of its pixels, continuous pixel coordinates.
         extent: ``max(u1 - u0, v1 - v0)``, pixels.
         pixels: number of pixels in the component.
+        mass: summed probability of its pixels (:func:`mask_regions` ranks by it).
     """
 
     centroid: np.ndarray
     box: tuple[float, float, float, float]
     extent: float
     pixels: int
+    mass: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,48 @@ class RoiJitter:
             )
 
 
+def mask_regions(
+    prob: np.ndarray, threshold: float = 0.5, limit: int | None = None
+) -> list[Region]:
+    """The connected components of a mask, the most probable first.
+
+    Args:
+        prob: (H, W) probabilities (or a bool mask).
+        threshold: pixels above it belong to the mask.
+        limit: at most this many components (None: all).
+
+    Returns:
+        Regions in decreasing summed probability (``mass``); empty when no pixel is above
+        ``threshold``.
+
+    Example:
+        >>> m = np.zeros((10, 10)); m[2:4, 5:9] = 1.0; m[8, 0] = 1.0
+        >>> [r.pixels for r in mask_regions(m)]
+        [8, 1]
+    """
+    p = np.asarray(prob, np.float32)
+    if p.ndim != 2:
+        raise ValueError(f"prob: expected an (H, W) mask, got shape {p.shape}")
+    if limit is not None and int(limit) < 1:
+        raise ValueError(f"limit: expected None or >= 1, got {limit}")
+    binary = (p > threshold).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    if n <= 1:
+        return []
+    mass = np.bincount(labels.ravel(), weights=p.ravel(), minlength=n)[1:]
+    order = np.argsort(-mass, kind="stable")[: None if limit is None else int(limit)]
+    out = []
+    for k in 1 + order:
+        v, u = np.nonzero(labels == k)
+        w = p[v, u]
+        centroid = np.array([np.dot(w, u), np.dot(w, v)]) / max(float(w.sum()), 1e-9)
+        x, y, bw, bh = (int(s) for s in stats[k, :4])
+        box = (x - 0.5, y - 0.5, x + bw - 0.5, y + bh - 0.5)
+        area = int(stats[k, cv2.CC_STAT_AREA])
+        out.append(Region(centroid, box, float(max(bw, bh)), area, float(mass[k - 1])))
+    return out
+
+
 def mask_region(prob: np.ndarray, threshold: float = 0.5) -> Region | None:
     """The most probable connected component of a mask.
 
@@ -146,21 +191,8 @@ def mask_region(prob: np.ndarray, threshold: float = 0.5) -> Region | None:
         >>> r.centroid.tolist(), r.box, r.extent, r.pixels
         ([6.5, 2.5], (4.5, 1.5, 8.5, 3.5), 4.0, 8)
     """
-    p = np.asarray(prob, np.float32)
-    if p.ndim != 2:
-        raise ValueError(f"prob: expected an (H, W) mask, got shape {p.shape}")
-    binary = (p > threshold).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    if n <= 1:
-        return None
-    mass = np.bincount(labels.ravel(), weights=p.ravel(), minlength=n)[1:]
-    k = 1 + int(np.argmax(mass))
-    v, u = np.nonzero(labels == k)
-    w = p[v, u]
-    centroid = np.array([np.dot(w, u), np.dot(w, v)]) / max(float(w.sum()), 1e-9)
-    x, y, bw, bh = (int(s) for s in stats[k, :4])
-    box = (x - 0.5, y - 0.5, x + bw - 0.5, y + bh - 0.5)
-    return Region(centroid, box, float(max(bw, bh)), int(stats[k, cv2.CC_STAT_AREA]))
+    regions = mask_regions(prob, threshold, limit=1)
+    return regions[0] if regions else None
 
 
 def center_from_region(region: Region, K: np.ndarray, spec: RoiSpec) -> np.ndarray:

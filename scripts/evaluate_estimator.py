@@ -14,6 +14,7 @@ import argparse
 import sys
 
 from estimator.evaluation import METHODS, EvalConfig, run_evaluation
+from estimator.model.network import LOCALISATIONS
 from estimator.precision import PRECISIONS
 
 
@@ -43,6 +44,13 @@ def main(argv: list[str] | None = None) -> int:
         choices=PRECISIONS,
         help="the network's convolutions (auto: bf16 where the CPU/GPU has bf16 units)",
     )
+    p.add_argument(
+        "--localisation",
+        default="reference",
+        choices=LOCALISATIONS,
+        help="which views pick the object's mask component (two-view: the one the query agrees "
+        "with; ours and late fusion)",
+    )
     a = p.parse_args(argv)
     import torch
 
@@ -55,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         skip_bad=a.skip_bad,
         progress=not a.no_progress_bar,
         precision=a.precision,
+        localisation=a.localisation,
     )
     run_evaluation(a.checkpoint, a.data, a.out, cfg, pvnet_checkpoints=a.pvnet)
     return 0

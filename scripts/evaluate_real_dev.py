@@ -1,11 +1,13 @@
 """A two-view estimator on the real LM-O development pairs (``../shared/data/lmo/real_dev``).
 
-    python scripts/evaluate_real_dev.py --estimator checkpoints/estimator-lmo-ape.pt --object lmo:1
+    python scripts/evaluate_real_dev.py --estimator checkpoints/estimator-lmo-ape.pt \
+        --object lmo:1 --figure docs/figures/real_dev_localisation_ape.png
 
 Prints, over the pairs whose ground-truth motion of the object agrees with the pair's camera
 motion (within 1 cm): ADD(-S) < 0.1 d, found, the localised mask's IoU with the object's full
 silhouette and its centroid error (pixels at 160 x 120), with 95 % bootstrap intervals over
-reference frames. A development set (its README): report it as such, not as a test result.
+reference frames; ``--figure`` draws where the mask lands on the first reference frames. A
+development set (its README): report it as such, not as a test result.
 """
 
 from __future__ import annotations
@@ -16,10 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from envs.objects import resolve_object
+from estimator.evaluation.figures import plot_localisations
 from estimator.evaluation.intervals import bootstrap_mean
 from estimator.evaluation.real_dev import evaluate_real_pairs
 from estimator.io import atomic_write_json
 from estimator.loading import load_estimator
+from estimator.model.network import LOCALISATIONS
 
 REAL_DEV = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo" / "real_dev"
 
@@ -30,13 +34,24 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--object", default="lmo:1", help="lmo:<obj_id>")
     p.add_argument("--scene", default=str(REAL_DEV / "000002"), help="BOP scene with pairs.json")
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    p.add_argument(
+        "--localisation",
+        default="reference",
+        choices=LOCALISATIONS,
+        help="which views pick the mask component (two-view: the one the query agrees with)",
+    )
     p.add_argument("--json", default=None, help="also write the per-pair results here")
+    p.add_argument("--figure", default=None, help="also draw the localisations (PNG) here")
+    p.add_argument("--figure-frames", type=int, default=8, help="reference frames drawn")
     a = p.parse_args(argv)
     if not Path(a.scene, "pairs.json").is_file():
         raise SystemExit(f"--scene: no pairs.json in {a.scene} (the LM-O development frames)")
     obj = resolve_object(a.object)
-    est = load_estimator(a.estimator, obj, precision=a.precision)
-    res = evaluate_real_pairs(est, a.scene, obj)
+    est = load_estimator(a.estimator, obj, precision=a.precision, localisation=a.localisation)
+    if a.figure_frames < 1:
+        raise SystemExit(f"--figure-frames: expected >= 1, got {a.figure_frames}")
+    views: list = []
+    res = evaluate_real_pairs(est, a.scene, obj, views=views if a.figure else None)
     if not res:
         raise SystemExit("no pair agrees with the object's ground-truth motion")
     groups = [r.ref for r in res]
@@ -51,6 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"  ADD(-S) < 0.1 d : {iv([r.success for r in res])}")
     print(f"  found           : {iv([r.found for r in res])}")
     print(f"  mask IoU        : {iv([r.mask_iou for r in res], 1.0, '')}")
+    print(f"  centre <= 10 px : {iv(center <= 10.0)} (the chosen component's centroid)")
     med = float(np.median(center[found_c])) if found_c.any() else float("nan")
     print(f"  centroid error  : median {med:.1f} px at 160x120 ({found_c.sum()} localised)")
     dz = np.array([r.center_depth_err_m for r in res])
@@ -60,6 +76,10 @@ def main(argv: list[str] | None = None) -> None:
         f"  initial depth   : median |error| {100 * np.median(np.abs(dz)):.1f} cm "
         f"(true depths {depth.min():.2f}-{depth.max():.2f} m)"
     )
+    if a.figure:
+        first = list({v.ref: v for v in reversed(views)}.values())[::-1]  # one per reference
+        plot_localisations(first[: a.figure_frames], a.figure, f"{obj.name}: {a.estimator}")
+        print(f"  figure          : {a.figure}")
     if a.json:
         atomic_write_json(a.json, {"pairs": [r._asdict() for r in res]})
 

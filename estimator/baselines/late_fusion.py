@@ -9,6 +9,7 @@ import numpy as np
 from estimator.baselines.base import FeatureBaseline
 from estimator.baselines.pnp import late_fusion
 from estimator.imaging import check_rgb, check_same_camera
+from estimator.model.inference import recentre_with_query
 from estimator.solver import GAMMA1, GAMMA2
 from estimator.types import Estimate, Reference, View
 
@@ -80,6 +81,8 @@ class LateFusionBaseline(FeatureBaseline):
                 f"got {query_rgb.shape}"
             )
         check_same_camera(query.K, K)
+        if getattr(self.estimator, "localisation", "reference") == "two-view":
+            ref = recentre_with_query(self.estimator, ref, query, T_query_ref)  # as ours does
         v_ref = self._vote(ref.features, K)
         if v_ref is None or not v_ref.found:
             return self._not_found(ref, center)

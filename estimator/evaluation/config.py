@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from estimator.evaluation.methods import METHODS
+from estimator.model.network import LOCALISATIONS
 from estimator.precision import check_precision
 
 __all__ = ["EvalConfig"]
@@ -36,6 +37,9 @@ class EvalConfig:
     """Show a progress bar."""
     precision: str = "auto"
     """The network's convolutions: "auto" (bf16 where supported), "bf16" or "fp32"."""
+    localisation: str = "reference"
+    """Which views pick the object's mask component: "reference" or "two-view" (ours and
+    late fusion; ``estimator.stereo_localisation``); the monocular baseline has one view."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -45,3 +49,7 @@ class EvalConfig:
                 f"methods: expected a non-empty subset of {METHODS}, got {bad or '()'}"
             )
         check_precision(self.precision)
+        if self.localisation not in LOCALISATIONS:
+            raise ValueError(
+                f"localisation: expected one of {LOCALISATIONS}, got {self.localisation!r}"
+            )

@@ -196,3 +196,44 @@ def hard_cases(
             )
         )
     return cases
+
+
+def plot_localisations(views: Sequence[Any], path: str | Path, title: str = "") -> Path:
+    """Where the localisation lands on real frames: image, mask probability, true silhouette.
+
+    Args:
+        views: ``estimator.evaluation.real_dev.LocalisationView`` records (one panel each,
+            four per row).
+        path: output PNG.
+        title: the figure's title.
+
+    Returns:
+        The path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not views:
+        raise ValueError("views: expected at least one LocalisationView")
+    cols = min(4, len(views))
+    rows = -(-len(views) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, v in zip(axes.ravel(), views, strict=False):
+        ax.imshow(v.rgb)
+        ax.imshow(v.prob, cmap="jet", alpha=0.45 * (v.prob > 0.1), vmin=0.0, vmax=1.0)
+        ax.contour(v.silhouette, levels=[0.5], colors="magenta", linewidths=1.0)
+        ax.plot(*v.center_true, "m+", ms=9, mew=2)
+        if v.centroid is not None:
+            ax.plot(*v.centroid, "wx", ms=8, mew=2)
+        ax.set_title(f"ref {v.ref}", fontsize=8)
+    fig.suptitle(
+        (title + "\n" if title else "")
+        + "mask probability (colour), true silhouette (magenta), centre (+), mask centroid (x)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return save_figure(fig, Path(path))

@@ -39,13 +39,14 @@ METHODS = (
 
 
 def _variant(estimator: TwoViewEstimator, **changes: Any) -> TwoViewEstimator:
-    """A copy of ``estimator`` with config ``changes``, its weights and precision, eval mode."""
+    """A copy of ``estimator`` with config ``changes``, its weights, precision and localisation."""
     config = dataclasses.replace(estimator.config, **changes)
     model = TwoViewEstimator(config, estimator.object_model)
     missing, _ = model.load_state_dict(estimator.state_dict(), strict=False)
     if missing:
         raise RuntimeError(f"ablation {changes}: weights missing for {missing[:3]}")
     model.set_precision(estimator.precision_request)
+    model.set_localisation(estimator.localisation)
     return model.to(estimator.keypoints_obj.device).eval()
 
 

@@ -25,9 +25,10 @@ from estimator.geometry import (
     scale_intrinsics,
     transform_points,
 )
+from estimator.model.inference import recentre_with_query
 from estimator.types import View
 
-__all__ = ["RealPairResult", "evaluate_real_pairs", "silhouette"]
+__all__ = ["LocalisationView", "RealPairResult", "evaluate_real_pairs", "silhouette"]
 
 PIXEL_SIZE = (160, 120)
 """Centre errors are reported at this (W, H)."""
@@ -44,8 +45,9 @@ class RealPairResult(NamedTuple):
         error_m: ADD(-S) of the estimate, metres.
         success: ``error_m < 0.1 * diameter``.
         mask_iou: IoU of the localised reference mask and the object's silhouette.
-        center_px: localised mask centroid to the projected object centre, pixels at
-            160 x 120 (inf where nothing was localised).
+        center_px: the localised component's centroid (the initial centre projected; under
+            two-view localisation the component chosen with the query) to the projected
+            object centre, pixels at 160 x 120 (inf where nothing was localised).
         depth_m: the object's true depth in the reference view, metres.
         center_depth_err_m: initial centre's depth minus the true depth, metres (NaN where
             nothing was localised).
@@ -61,6 +63,27 @@ class RealPairResult(NamedTuple):
     center_px: float
     depth_m: float
     center_depth_err_m: float
+
+
+class LocalisationView(NamedTuple):
+    """What a pair's reference localisation looked like, for a figure.
+
+    Attributes:
+        ref: reference image id.
+        rgb: (H, W, 3) uint8 reference image at the estimator's input size.
+        prob: (H, W) mask probability of the localisation.
+        silhouette: (H, W) bool, the object's full silhouette at the true pose.
+        center_true: (2,) projected object centre, pixels at (W, H).
+        centroid: (2,) the chosen component's centroid (the initial centre projected), or
+            None where nothing was found.
+    """
+
+    ref: int
+    rgb: np.ndarray
+    prob: np.ndarray
+    silhouette: np.ndarray
+    center_true: np.ndarray
+    centroid: np.ndarray | None
 
 
 def silhouette(obj: Any, T_cam_obj: np.ndarray, K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -88,7 +111,11 @@ def silhouette(obj: Any, T_cam_obj: np.ndarray, K: np.ndarray, size: tuple[int, 
 
 
 def evaluate_real_pairs(
-    estimator: Any, scene_dir: str | Path, obj: Any, agree_m: float = 0.01
+    estimator: Any,
+    scene_dir: str | Path,
+    obj: Any,
+    agree_m: float = 0.01,
+    views: list[LocalisationView] | None = None,
 ) -> list[RealPairResult]:
     """Score a two-view estimator on the real pairs of one scene folder.
 
@@ -97,6 +124,7 @@ def evaluate_real_pairs(
         scene_dir: a BOP scene folder with ``pairs.json``.
         obj: the ``ObjectModel`` (its ``obj_id`` selects the ground truth).
         agree_m: a pair counts for the object where its own motion agrees within this.
+        views: where given, one ``LocalisationView`` per scored pair is appended to it.
 
     Returns:
         One result per pair that counts (in ``pairs.json`` order).
@@ -126,14 +154,26 @@ def evaluate_real_pairs(
         iou = float(np.logical_and(pred, sil).sum() / union) if union else 0.0
         c_true = transform_points(m_ref.T_cam_obj, np.asarray(obj.center)[None])
         uv_true, _ = project(c_true, K_net)
+        query_v = View(query.rgb, query.K, np.eye(4))
+        enc = estimator.encode_reference(ref_v)
+        if getattr(estimator, "localisation", "reference") == "two-view":
+            enc = recentre_with_query(estimator, enc, query_v, T_qr)  # the component chosen
+        centroid = None  # the chosen component's centroid (its centre projected), config pixels
+        if enc.features is not None:
+            centroid = project(np.asarray(enc.center_ref)[None], K_net)[0][0]
         scale = np.array([PIXEL_SIZE[0] / W, PIXEL_SIZE[1] / H])
         center_px = (
-            float(np.linalg.norm((loc.region.centroid - uv_true[0]) * scale))
-            if loc.region is not None
+            float(np.linalg.norm((centroid - uv_true[0]) * scale))
+            if centroid is not None
             else float("inf")
         )
-        enc = estimator.encode_reference(ref_v)
-        est = estimator.estimate(enc, View(query.rgb, query.K, np.eye(4)), T_qr)
+        if views is not None:
+            small = cv2.resize(ref.rgb, (W, H), interpolation=cv2.INTER_AREA)
+            views.append(
+                LocalisationView(int(p["ref"]), small, loc.prob, sil, uv_true[0], centroid)
+            )
+        # the centre given: the crop just chosen is used as it is (no second localisation)
+        est = estimator.estimate(enc, query_v, T_qr, center=enc.center_ref)
         err = scorer.error(est.T_ref_obj, m_ref.T_cam_obj)
         out.append(
             RealPairResult(

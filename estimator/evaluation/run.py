@@ -225,7 +225,9 @@ def run_evaluation(
         """``{obj_id: (network, path)}``, one file per object, each of the expected kind."""
         found: dict[int, tuple[TwoViewEstimator, Path]] = {}
         for c in map(Path, paths):
-            net = load_estimator(c, models_dir=models, precision=config.precision)
+            net = load_estimator(
+                c, models_dir=models, precision=config.precision, localisation=config.localisation
+            )
             if not is_kind(net):
                 raise ValueError(f"{arg}: {c} is not {kind} ({type(net).__name__})")
             oid = int(net.object_model.obj_id)

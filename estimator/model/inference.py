@@ -35,6 +35,7 @@ from estimator.imaging import (
     resize_with_K,
 )
 from estimator.model.records import EstimatorOutput, Localisation, RoiView
+from estimator.stereo_localisation import DEFAULT_SPEC, StereoSpec, pick_reference_region
 from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
@@ -50,6 +51,7 @@ __all__ = [
     "estimate_views",
     "localise",
     "predict",
+    "recentre_with_query",
 ]
 
 
@@ -120,14 +122,20 @@ def localise(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray) -> Localis
         center = geometry.unproject(pp, np.array([model.prior_depth]), K_small)[0]
     else:
         center = roi.center_from_region(region, K_small, model.roi_spec)
-    return Localisation(prob, region, center)
+    return Localisation(prob, region, center, K_small)
 
 
-def _encode_crop(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray, box: tuple) -> RoiView:
+def _encode_crop(
+    model: TwoViewEstimator,
+    rgb: np.ndarray,
+    K: np.ndarray,
+    box: tuple,
+    localisation: Localisation | None = None,
+) -> RoiView:
     crop, K_crop = crop_with_K(rgb, K, box, model.image_size)
     with _EvalMode(model):
         feats = model.features(normalize_rgb(crop).to(_device(model)))
-    return RoiView(feats, K_crop, tuple(float(b) for b in box))
+    return RoiView(feats, K_crop, tuple(float(b) for b in box), localisation)
 
 
 def encode_reference(
@@ -147,6 +155,7 @@ def encode_reference(
     """
     rgb = check_rgb("ref.rgb", ref.rgb)
     K = check_K(ref.K, rgb.shape, "ref.K")
+    loc = None
     if center is None:
         loc = localise(model, rgb, K)
         if loc.region is None:
@@ -156,7 +165,57 @@ def encode_reference(
     if center[2] <= 0.05:
         return Reference(ref, center, None)
     box = roi.reference_box(center, K, model.roi_spec)
-    return Reference(ref, center, _encode_crop(model, rgb, K, box))
+    return Reference(ref, center, _encode_crop(model, rgb, K, box, loc))
+
+
+def recentre_with_query(
+    model: TwoViewEstimator,
+    ref: Reference,
+    query: View,
+    T_query_ref: np.ndarray,
+    spec: StereoSpec = DEFAULT_SPEC,
+) -> Reference:
+    """The reference re-cut around the mask component the query agrees with.
+
+    ``estimator.stereo_localisation``: the query image is localised too, and of the
+    reference mask's components (at least ``config.min_mask_pixels`` pixels each) the one
+    that triangulates consistently with a query component, at the depths both masks' sizes
+    give, is taken. Used by :func:`estimate_views` (and the late-fusion baseline) when
+    ``model.localisation == "two-view"``.
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference` (its crop's ``localisation`` is used).
+        query: the query view (``rgb``, ``K``), checked by the caller.
+        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
+        spec: the matching's scales.
+
+    Returns:
+        ``ref`` itself when it was cut around a given centre, nothing was localised, or its
+        most probable component is the one chosen; else a new ``Reference`` around the
+        chosen component's initial centre (with the same ``localisation``).
+    """
+    loc = None if ref.features is None else ref.features.localisation
+    if loc is None or loc.K is None:
+        return ref
+    min_px = model.config.min_mask_pixels
+    regions = [r for r in roi.mask_regions(loc.prob, limit=spec.max_regions) if r.pixels >= min_px]
+    if len(regions) < 2:
+        return ref
+    q_loc = localise(model, query.rgb, query.K)
+    q_regions = [
+        r for r in roi.mask_regions(q_loc.prob, limit=spec.max_regions) if r.pixels >= min_px
+    ]
+    i = pick_reference_region(
+        regions, q_regions, loc.K, q_loc.K, T_query_ref, model.roi_spec, model.image_size, spec
+    )
+    if i == 0:
+        return ref
+    center = roi.center_from_region(regions[i], loc.K, model.roi_spec)
+    rgb = np.asarray(ref.view.rgb)
+    K = np.asarray(ref.view.K, np.float64)
+    box = roi.reference_box(center, K, model.roi_spec)
+    return Reference(ref.view, center, _encode_crop(model, rgb, K, box, loc))
 
 
 def encode_query(
@@ -290,6 +349,8 @@ def estimate_views(
         center = check_point("center", center)
         if not np.allclose(center, ref.center_ref, atol=1e-9):
             ref = encode_reference(model, ref.view, center)
+    elif model.localisation == "two-view":
+        ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
         return _not_found(model, ref.center_ref)
     encoded = [(encode_query(model, ref, q, T), T) for q, T in zip(queries, poses, strict=True)]

@@ -50,7 +50,10 @@ from estimator.model.records import (
 from estimator.roi import RoiSpec
 from estimator.types import Estimate, Reference, View
 
-__all__ = ["TwoViewEstimator"]
+__all__ = ["LOCALISATIONS", "TwoViewEstimator"]
+
+LOCALISATIONS = ("reference", "two-view")
+"""The values of ``TwoViewEstimator.localisation``."""
 
 
 class TwoViewEstimator(nn.Module):
@@ -112,6 +115,10 @@ class TwoViewEstimator(nn.Module):
         ``Estimate.confidence`` reports (:meth:`set_confidence_calibration`); None: raw."""
         self.precision_request = "auto"
         """``"auto"``, ``"bf16"`` or ``"fp32"`` (a run-time setting, not saved with the weights)."""
+        self.localisation = "reference"
+        """Which views pick the object's mask component: ``"reference"`` (the most probable
+        one) or ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``);
+        a run-time setting (:meth:`set_localisation`), not saved with the weights."""
         self._fused = FusedCache()  # bf16 inference copies (BatchNorm folded), see model.fused
 
     kind = "two-view"
@@ -151,6 +158,20 @@ class TwoViewEstimator(nn.Module):
         """
         precision_lib.resolve_precision(precision, self.keypoints_obj.device)  # validates, warns
         self.precision_request = precision
+        return self
+
+    def set_localisation(self, localisation: str) -> TwoViewEstimator:
+        """Pick the reference mask's component from ``"reference"`` or ``"two-view"``.
+
+        Args:
+            localisation: one of ``LOCALISATIONS`` (see :attr:`localisation`).
+
+        Returns:
+            self.
+        """
+        if localisation not in LOCALISATIONS:
+            raise ValueError(f"localisation: expected one of {LOCALISATIONS}, got {localisation!r}")
+        self.localisation = localisation
         return self
 
     # ------------------------------------------------------------------ forward

@@ -106,20 +106,6 @@ class ExtraQueries(NamedTuple):
     valid: torch.Tensor
 
 
-class RoiView(NamedTuple):
-    """One view cut to the region of interest and encoded (``estimator.roi``).
-
-    Attributes:
-        features: ViewFeatures of the crop, batch 1, config size.
-        K: (3, 3) float64 intrinsics of the crop.
-        box: (u0, v0, u1, v1) the crop's box in the full image, pixels.
-    """
-
-    features: ViewFeatures
-    K: np.ndarray
-    box: tuple
-
-
 class Localisation(NamedTuple):
     """Where the localisation found the object on the whole reference image.
 
@@ -128,11 +114,30 @@ class Localisation(NamedTuple):
         region: the most probable component (``roi.Region``, config-size pixels) or None.
         center_ref: (3,) initial centre, reference camera, metres (the principal point at
             the prior depth when nothing was found).
+        K: (3, 3) intrinsics of ``prob`` (the image's, scaled to the config size).
     """
 
     prob: np.ndarray
     region: Any
     center_ref: np.ndarray
+    K: np.ndarray | None = None
+
+
+class RoiView(NamedTuple):
+    """One view cut to the region of interest and encoded (``estimator.roi``).
+
+    Attributes:
+        features: ViewFeatures of the crop, batch 1, config size.
+        K: (3, 3) float64 intrinsics of the crop.
+        box: (u0, v0, u1, v1) the crop's box in the full image, pixels.
+        localisation: the whole-image ``Localisation`` the reference crop was cut from
+            (None for a query crop, or a reference cut around a given centre).
+    """
+
+    features: ViewFeatures
+    K: np.ndarray
+    box: tuple
+    localisation: Localisation | None = None
 
 
 class LevelOutput(NamedTuple):

@@ -1,0 +1,185 @@
+"""estimator.stereo_localisation and the two-view localisation of the estimator."""
+
+import numpy as np
+import pytest
+
+from estimator import roi
+from estimator.geometry import project
+from estimator.model import EstimatorConfig, TwoViewEstimator, inference
+from estimator.model.records import Localisation
+from estimator.roi import Region, RoiSpec
+from estimator.stereo_localisation import StereoSpec, pair_scores, pick_reference_region
+from estimator.types import View
+
+K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
+SPEC = RoiSpec(diameter=0.1, size_depth_factor=1.0)
+
+
+def _pose(dx: float) -> np.ndarray:
+    T = np.eye(4)
+    T[0, 3] = -dx  # the query camera dx to the right of the reference
+    return T
+
+
+def _region(X, mass: float, T: np.ndarray | None = None) -> Region:
+    """A 30-pixel mask of the 0.1 m object at X (the reference frame), seen from T."""
+    X = np.asarray(X, float)
+    if T is not None:
+        X = (T @ np.array([*X, 1.0]))[:3]
+    c = project(X[None], K)[0][0]
+    ext = 300.0 * 0.1 / X[2]
+    box = (c[0] - ext / 2, c[1] - ext / 2, c[0] + ext / 2, c[1] + ext / 2)
+    return Region(c, box, ext, int(ext * ext), mass)
+
+
+TARGET, LOOKALIKE = [0.0, 0.0, 1.0], [-0.3, 0.1, 1.0]
+
+
+def test_the_component_the_query_agrees_with_wins_over_a_more_probable_lookalike():
+    T = _pose(0.1)
+    ref = [_region(LOOKALIKE, 900.0), _region(TARGET, 500.0)]
+    # the query sees the target, and the lookalike at another place (it moved: no match)
+    query = [_region([0.2, -0.1, 1.1], 950.0, T), _region(TARGET, 600.0, T)]
+    assert pick_reference_region(ref, query, K, K, T, SPEC, (320, 240)) == 1
+    scores = pair_scores(ref, query, K, K, T, SPEC, (320, 240))
+    assert scores.shape == (2, 2) and np.argmax(scores[1]) == 1
+    assert scores[1, 1] > scores.max(axis=1)[0]
+
+
+def test_no_query_component_or_no_agreement_keeps_the_most_probable():
+    T = _pose(0.1)
+    ref = [_region(LOOKALIKE, 900.0), _region(TARGET, 500.0)]
+    assert pick_reference_region(ref, [], K, K, T, SPEC, (320, 240)) == 0
+    far = [_region([0.4, 0.3, 1.5], 600.0, T)]  # agrees with neither
+    assert pick_reference_region(ref, far, K, K, T, SPEC, (320, 240)) == 0
+
+
+def test_the_size_depth_term_separates_components_on_the_same_epipolar_line():
+    """Along a sideways baseline both candidates triangulate consistently (same image row);
+    only the depth their mask sizes give tells them apart."""
+    T = _pose(0.1)
+    near = [0.0, 0.0, 0.6]
+    ref = [_region(TARGET, 500.0), _region(near, 450.0)]
+    # the query's component is where the near candidate would be (its own size: 0.6 m)
+    query = [_region(near, 500.0, T)]
+    assert pick_reference_region(ref, query, K, K, T, SPEC, (320, 240)) == 1
+
+
+def test_points_behind_a_camera_score_minus_inf():
+    T = _pose(0.1)
+    ref = [_region(TARGET, 500.0)]
+    bad = Region(np.array([2500.0, 119.5]), (0, 0, 1, 1), 30.0, 900, 500.0)  # rays diverge
+    s = pair_scores(ref, [bad], K, K, T, SPEC, (320, 240))
+    assert s.shape == (1, 1) and not np.isfinite(s[0, 0]) and s[0, 0] < 0
+
+
+def test_stereo_spec_and_inputs_are_checked():
+    with pytest.raises(ValueError, match="sigma_px"):
+        StereoSpec(sigma_px=0.0)
+    with pytest.raises(ValueError, match="max_regions"):
+        StereoSpec(max_regions=0)
+    with pytest.raises(ValueError, match="ref_regions"):
+        pick_reference_region([], [], K, K, _pose(0.1), SPEC, (320, 240))
+
+
+def test_mask_regions_ranks_by_mass_and_limits():
+    m = np.zeros((20, 20), np.float32)
+    m[1:3, 1:3] = 0.9  # 4 px, mass 3.6
+    m[10:13, 10:13] = 0.6  # 9 px, mass 5.4
+    rs = roi.mask_regions(m)
+    assert [r.pixels for r in rs] == [9, 4]
+    assert rs[0].mass == pytest.approx(5.4, rel=1e-5)
+    assert len(roi.mask_regions(m, limit=1)) == 1 and roi.mask_regions(np.zeros((4, 4))) == []
+    assert roi.mask_region(m).pixels == 9
+    with pytest.raises(ValueError, match="limit"):
+        roi.mask_regions(m, limit=0)
+
+
+@pytest.fixture()
+def tiny(box):
+    return TwoViewEstimator(EstimatorConfig.preset("tiny"), box).eval()
+
+
+def _blob_prob(size, uvs, radius=6):
+    W, H = size
+    v, u = np.mgrid[0:H, 0:W]
+    p = np.zeros((H, W), np.float32)
+    for (cu, cv), val in uvs:
+        p[(u - cu) ** 2 + (v - cv) ** 2 <= radius**2] = val
+    return p
+
+
+def test_two_view_estimator_recuts_the_reference_on_the_component_the_query_agrees_with(
+    tiny, monkeypatch
+):
+    """The network's masks are replaced by two blobs on the reference (the lookalike more
+    probable) and one on the query: under "two-view" the reference is re-cut around the
+    blob the query agrees with; under "reference" nothing changes."""
+    W, H = tiny.image_size
+    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
+    T = _pose(0.08)
+    diameter = tiny.roi_spec.diameter
+    z = 0.6
+    target = np.array([0.0, 0.0, z])
+    lookalike = np.array([-0.12, 0.05, z])
+    uv_t = project(target[None], K_img)[0][0]
+    uv_l = project(lookalike[None], K_img)[0][0]
+    uv_tq = project((T @ np.array([*target, 1.0]))[:3][None], K_img)[0][0]
+    # blobs whose extent gives the true depth: extent = size_depth_factor * f * d / z
+    f = K_img[0, 0]
+    radius = max(2, int(round(tiny.roi_spec.size_depth_factor * f * diameter / z / 2)))
+    ref_prob = _blob_prob((W, H), [(uv_l, 0.95), (uv_t, 0.7)], radius)
+    query_prob = _blob_prob((W, H), [(uv_tq, 0.9)], radius)
+    rgb_ref = np.full((H, W, 3), 100, np.uint8)
+    rgb_query = np.full((H, W, 3), 101, np.uint8)
+
+    def fake_localise(model, rgb, K_):
+        prob = ref_prob if int(rgb[0, 0, 0]) == 100 else query_prob
+        region = roi.mask_region(prob)
+        return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
+
+    monkeypatch.setattr(inference, "localise", fake_localise)
+    ref = inference.encode_reference(tiny, View(rgb_ref, K_img, np.eye(4)))
+    c0 = project(np.asarray(ref.center_ref)[None], K_img)[0][0]
+    assert np.linalg.norm(c0 - uv_l) < 1.0  # the most probable blob: the lookalike
+    query = View(rgb_query, K_img, np.eye(4))
+    assert inference.recentre_with_query(tiny, ref, query, T) is not ref
+    moved = inference.recentre_with_query(tiny, ref, query, T)
+    c1 = project(np.asarray(moved.center_ref)[None], K_img)[0][0]
+    assert np.linalg.norm(c1 - uv_t) < 1.0
+    assert moved.features.localisation is ref.features.localisation
+
+    seen = []
+    real_encode_query = inference.encode_query
+    monkeypatch.setattr(
+        inference, "encode_query",
+        lambda m, r, q, T_: seen.append(np.asarray(r.center_ref)) or real_encode_query(m, r, q, T_),
+    )  # fmt: skip
+    est = tiny.set_localisation("two-view").estimate(ref, query, T)
+    assert np.isfinite(est.T_ref_obj).all()
+    assert np.allclose(seen[-1], moved.center_ref)
+    tiny.set_localisation("reference").estimate(ref, query, T)
+    assert np.allclose(seen[-1], ref.center_ref)
+    with pytest.raises(ValueError, match="localisation"):
+        tiny.set_localisation("both")
+
+
+def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monkeypatch):
+    import importlib
+
+    late_fusion = importlib.import_module("estimator.baselines.late_fusion")  # the module
+    calls = []
+    monkeypatch.setattr(
+        late_fusion, "recentre_with_query", lambda m, r, q, T: calls.append(m) or r
+    )  # fmt: skip
+    W, H = tiny.image_size
+    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
+    rgb = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    baseline = late_fusion.LateFusionBaseline(tiny)
+    ref = baseline.encode_reference(View(rgb, K_img, np.eye(4)))
+    query = View(rgb.copy(), K_img, np.eye(4))
+    baseline.estimate(ref, query, _pose(0.05))
+    assert calls == []  # "reference": the reference's own component
+    tiny.set_localisation("two-view")
+    baseline.estimate(ref, query, _pose(0.05))
+    assert calls == [tiny]
