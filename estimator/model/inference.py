@@ -35,7 +35,7 @@ from estimator.imaging import (
     resize_with_K,
 )
 from estimator.model.records import EstimatorOutput, Localisation, RoiView
-from estimator.stereo_localisation import DEFAULT_SPEC, StereoSpec, pick_reference_region
+from estimator.stereo_localisation import DEFAULT_SPEC, StereoSpec, fused_center, match_regions
 from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
@@ -180,8 +180,9 @@ def recentre_with_query(
     ``estimator.stereo_localisation``: the query image is localised too, and of the
     reference mask's components (at least ``config.min_mask_pixels`` pixels each) the one
     that triangulates consistently with a query component, at the depths both masks' sizes
-    give, is taken. Used by :func:`estimate_views` (and the late-fusion baseline) when
-    ``model.localisation == "two-view"``.
+    give, is taken; with a partner on the query, the centre's depth fuses the triangulated
+    and the size-given depth (``fused_center``). Used by :func:`estimate_views` (and the
+    late-fusion baseline) when ``model.localisation == "two-view"``.
 
     Args:
         model: the estimator.
@@ -192,26 +193,27 @@ def recentre_with_query(
 
     Returns:
         ``ref`` itself when it was cut around a given centre, nothing was localised, or its
-        most probable component is the one chosen; else a new ``Reference`` around the
-        chosen component's initial centre (with the same ``localisation``).
+        most probable component is the one chosen and has no partner on the query; else a
+        new ``Reference`` around the new initial centre (with the same ``localisation``).
     """
     loc = None if ref.features is None else ref.features.localisation
     if loc is None or loc.K is None:
         return ref
     min_px = model.config.min_mask_pixels
-    regions = [r for r in roi.mask_regions(loc.prob, limit=spec.max_regions) if r.pixels >= min_px]
-    if len(regions) < 2:
+
+    def components(prob: np.ndarray) -> list[roi.Region]:
+        return [r for r in roi.mask_regions(prob, limit=spec.max_regions) if r.pixels >= min_px]
+
+    regions = components(loc.prob)
+    if not regions:
         return ref
     q_loc = localise(model, query.rgb, query.K)
-    q_regions = [
-        r for r in roi.mask_regions(q_loc.prob, limit=spec.max_regions) if r.pixels >= min_px
-    ]
-    i = pick_reference_region(
-        regions, q_regions, loc.K, q_loc.K, T_query_ref, model.roi_spec, model.image_size, spec
-    )
-    if i == 0:
+    q_regions = components(q_loc.prob)
+    args = (loc.K, q_loc.K, T_query_ref, model.roi_spec, model.image_size, spec)
+    i, j = match_regions(regions, q_regions, *args)
+    if i == 0 and j is None:
         return ref
-    center = roi.center_from_region(regions[i], loc.K, model.roi_spec)
+    center = fused_center(regions[i], None if j is None else q_regions[j], *args)
     rgb = np.asarray(ref.view.rgb)
     K = np.asarray(ref.view.K, np.float64)
     box = roi.reference_box(center, K, model.roi_spec)

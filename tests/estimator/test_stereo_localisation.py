@@ -183,3 +183,26 @@ def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monk
     tiny.set_localisation("two-view")
     baseline.estimate(ref, query, _pose(0.05))
     assert calls == [tiny]
+
+
+def test_fused_center_trusts_the_triangulation_on_a_wide_baseline_and_the_size_on_a_short_one():
+    from estimator.stereo_localisation import fused_center, match_regions
+
+    X = np.array([0.05, -0.02, 1.0])
+    ref = _region(X, 500.0)
+    ref = ref._replace(extent=ref.extent * 0.7)  # the mask's size says 1 / 0.7 = 1.43 m
+    size_z = roi.center_from_region(ref, K, SPEC)[2]
+    assert size_z == pytest.approx(1.0 / 0.7, rel=1e-6)
+    wide, short = _pose(0.2), _pose(0.002)
+    c_wide = fused_center(ref, _region(X, 500.0, wide), K, K, wide, SPEC, (320, 240))
+    c_short = fused_center(ref, _region(X, 500.0, short), K, K, short, SPEC, (320, 240))
+    assert abs(c_wide[2] - 1.0) < 0.05  # mostly triangulated (log sigma 0.1 vs the size 0.3)
+    assert abs(c_short[2] - size_z) < 0.05  # 2 mm: the triangulation is worth nothing
+    for c in (c_wide, c_short):  # on the reference centroid's ray
+        assert np.allclose(project(c[None], K)[0][0], ref.centroid, atol=1e-6)
+    assert np.allclose(
+        fused_center(ref, None, K, K, wide, SPEC, (320, 240)), [*(X[:2] / X[2] * size_z), size_z]
+    )
+    i, j = match_regions([ref], [_region(X, 500.0, wide)], K, K, wide, SPEC, (320, 240))
+    assert (i, j) == (0, 0)
+    assert match_regions([ref], [], K, K, wide, SPEC, (320, 240)) == (0, None)
