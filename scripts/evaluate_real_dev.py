@@ -78,7 +78,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     if a.figure:
         first = list({v.ref: v for v in reversed(views)}.values())[::-1]  # one per reference
-        plot_localisations(first[: a.figure_frames], a.figure, f"{obj.name}: {a.estimator}")
+        title = f"{obj.name}: {a.estimator}, {a.localisation} localisation"
+        plot_localisations(first[: a.figure_frames], a.figure, title)
         print(f"  figure          : {a.figure}")
     if a.json:
         atomic_write_json(a.json, {"pairs": [r._asdict() for r in res]})

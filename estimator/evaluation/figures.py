@@ -219,7 +219,7 @@ def plot_localisations(views: Sequence[Any], path: str | Path, title: str = "") 
         raise ValueError("views: expected at least one LocalisationView")
     cols = min(4, len(views))
     rows = -(-len(views) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.9 * rows), squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
     for ax, v in zip(axes.ravel(), views, strict=False):
@@ -232,7 +232,8 @@ def plot_localisations(views: Sequence[Any], path: str | Path, title: str = "") 
         ax.set_title(f"ref {v.ref}", fontsize=8)
     fig.suptitle(
         (title + "\n" if title else "")
-        + "mask probability (colour), true silhouette (magenta), centre (+), mask centroid (x)",
+        + "mask probability (colour), true silhouette (magenta), true centre (+), "
+        + "the chosen component's centroid (x)",
         fontsize=9,
     )
     fig.tight_layout()
