@@ -7,7 +7,8 @@
 For each object, the project's own commands (each resumable, so a killed run goes on where it
 stopped when started again):
 
-1. its five wild splits, where missing (``scripts/render_wild.py``);
+1. its wild splits, where missing (``scripts/render_wild.py``): ``test`` and
+   ``test_occluded``, and ``train``, ``train_occluded`` and ``val`` where a model trains;
 2. the two-view estimator and the separately trained PVNet: the shipped
    ``checkpoints/{estimator,pvnet}-<name>.pt`` when present, else trained with
    ``scripts/train_estimator.py --config configs/{estimator,pvnet}_fast[_lmo_<name>].yaml``
@@ -33,6 +34,7 @@ from pathlib import Path
 import yaml
 
 from estimator.evaluation.ablation import run_queue
+from estimator.model.network import LOCALISATIONS
 
 OBJECTS: dict[str, tuple[str, str]] = {
     "mug": ("mug", ""),
@@ -89,6 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=2, help="processes at a time (one core each)")
     p.add_argument("--out", default="results/table1")
     p.add_argument("--dry-run", action="store_true")
+    p.add_argument(
+        "--localisation",
+        default="reference",
+        choices=LOCALISATIONS,
+        help="which views pick the mask component (evaluate_estimator.py --localisation)",
+    )
     a = p.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # run the children's cleanup
     if a.jobs < 1:
@@ -98,23 +106,24 @@ def main(argv: list[str] | None = None) -> int:
     for name in a.objects:
         obj, _ = OBJECTS[name]
         data = Path(f"data/{_file_stem(name)}-wild")
-        splits = ("train", "train_occluded", "val", "test", "test_occluded")
+        models, here = {}, []
+        for kind in ("estimator", "pvnet"):
+            models[kind], cmd = _model(kind, name)
+            if cmd:  # a finished run resumed only exports its best checkpoint again
+                here.append(cmd)
+        trainings += here
+        splits = (("train", "train_occluded", "val") if here else ()) + ("test", "test_occluded")
         missing = [s for s in splits if not (data / s / "render_info.json").exists()]
         if missing:
             renders.append([sys.executable, "scripts/render_wild.py", "--object", obj,
                             "--out", str(data), "--splits", *missing])  # fmt: skip
-        models = {}
-        for kind in ("estimator", "pvnet"):
-            models[kind], cmd = _model(kind, name)
-            if cmd:  # a finished run resumed only exports its best checkpoint again
-                trainings.append(cmd)
         res = out / name / "results.json"
         results.append(str(res))
         evaluations.append([
             sys.executable, "scripts/evaluate_estimator.py", "--checkpoint",
             str(models["estimator"]), "--pvnet", str(models["pvnet"]), "--data",
             str(data / "test"), str(data / "test_occluded"), "--out", str(res.parent),
-            "--methods", *METHODS, "--no-progress-bar",
+            "--methods", *METHODS, "--localisation", a.localisation, "--no-progress-bar",
         ])  # fmt: skip
     logs = out / "logs"
     _run_all(renders, a.jobs, a.dry_run, logs / "render")

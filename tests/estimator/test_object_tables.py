@@ -161,3 +161,9 @@ def test_reproduce_table1_plans_each_objects_commands_from_the_committed_configs
     out = capsys.readouterr().out
     assert "evaluate_estimator.py --checkpoint" in out and "--methods ours_coarse ours" in out
     assert "paper_tables.py /tmp/table1-plan/ape/results.json" in out
+    assert "--localisation reference" in out
+    for line in out.splitlines():  # the ape model ships: only its test splits would render
+        if "render_wild.py" in line and "lmo:1 " in line:
+            assert "train" not in line and "val" not in line.split("--splits")[1], line
+    mod.main(["--dry-run", "--objects", "ape", "--out", "/tmp/t", "--localisation", "two-view"])
+    assert "--localisation two-view" in capsys.readouterr().out
