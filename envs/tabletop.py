@@ -74,6 +74,10 @@ precision            None                           a network's convolutions: "a
                                                     or "fp32" (``estimator.precision``); None
                                                     keeps the estimator's own ("auto" for a
                                                     checkpoint path)
+localisation         None                           which views pick a network's mask
+                                                    component: "reference" or "two-view"
+                                                    (``estimator.stereo_localisation``); None
+                                                    keeps the estimator's own ("reference")
 scene_reuse          1                              episodes per scene randomisation (a reset
                                                     with a seed always re-randomises)
 render_mode          "rgb_array"                    only "rgb_array"
@@ -199,6 +203,7 @@ class TabletopEnv(gym.Env):
         prior_depth: float | None = None,
         analytic_config: AnalyticConfig | None = None,
         precision: str | None = None,
+        localisation: str | None = None,
         scene_reuse: int = 1,
         object_units: str = "m",
         render_mode: str | None = "rgb_array",
@@ -272,6 +277,7 @@ class TabletopEnv(gym.Env):
             prior_depth=float(np.mean(distance)) if prior_depth is None else prior_depth,
             analytic_config=analytic_config,
             precision=precision,
+            localisation=localisation,
         )
         self.estimator_kind = self.estimator.kind
         self.prior_depth = float(self.estimator.prior_depth)

@@ -404,6 +404,23 @@ def test_bad_settings():
         TabletopEnv(aim_fraction=1.5, **KW)
     with pytest.raises(ValueError, match="elevation_deg"):
         TabletopEnv(elevation_deg=(30.0, 20.0), **KW)
+    with pytest.raises(ValueError, match="localisation"):
+        TabletopEnv(localisation="both", **KW)
+
+
+def test_two_view_localisation_reaches_the_shipped_estimator():
+    from tests.conftest import REPO
+
+    ckpt = REPO / "checkpoints" / "estimator-mug.pt"
+    env = TabletopEnv(estimator=str(ckpt), localisation="two-view")
+    try:
+        assert env.estimator.localisation == "two-view"
+        env.reset(seed=3_200_000)
+        _, reward, _, _, info = env.step(np.array([0.15, 0.0, 0.0], np.float32))
+        assert np.isfinite(reward) and np.isfinite(info["add"])
+    finally:
+        env.close()
+    assert TabletopEnv(estimator=str(ckpt)).estimator.localisation == "reference"
 
 
 def test_reference_camera_aim_fraction_and_roll():
