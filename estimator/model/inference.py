@@ -306,6 +306,8 @@ def estimate_views(
     A model with ``config.query_fusion == "concat"`` takes one query; ``"mean_var"`` any
     number (``volume.build_fused_volume``). A query whose crop is undefined (the initial
     centre behind its camera) is left out; with none left the estimate is ``not_found``.
+    Under ``model.localisation == "two-view"`` (and no ``center``) the first query picks the
+    reference's mask component and refines its depth (:func:`recentre_with_query`).
 
     Args:
         model: the estimator.
