@@ -61,7 +61,7 @@ def _objects(results: dict) -> dict[int, str]:
     """obj_id -> the object spec its splits were rendered with (``lmo:1``, ``mug``)."""
     out = {}
     for info in results.get("seeds", {}).get("render", {}).values():
-        if "obj_id" in info and "object" in info:
+        if info and "obj_id" in info and "object" in info:  # real frames have no render record
             out[int(info["obj_id"])] = str(info["object"])
     return out
 
@@ -92,7 +92,7 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
             a["dxy"].append(dxy)
             a["rot"].append(rotation_error_deg(T_est, T_gt))
             a["depth_fails"].append(float(dz > 0.1 * diameter))
-            a["scene"].append(int(r["scene_id"]))
+            a["scene"].append(str(r.get("group") or r["scene_id"]))  # PairResult.group
     rows = []
     for (obj, split, method), a in sorted(acc.items()):
         rows.append({
@@ -123,9 +123,9 @@ def near_misses(paths: list[str], n_boot: int = 2000) -> list[dict]:
         dirs, objects = _split_dirs(res), _objects(res)
         for ck in res.get("checkpoints", []):
             cfg = ck.get("estimator_config", {})
-            if cfg.get("use_fine") and ck.get("object"):
-                spec = objects.get(int(ck["obj_id"]), ck["object"])
-                d = float(resolve_object(str(spec)).diameter)
+            if cfg.get("use_fine") and ck.get("object") and dirs:
+                obj_id = int(ck["obj_id"])  # the diameter as the pairs below read it
+                d = _diameter(next(iter(dirs.values())), obj_id, objects.get(obj_id))
                 _, cell = EstimatorConfig.from_dict(cfg).fine_grid(d)
                 cells[str(ck["object"])] = cell / (0.1 * d)
         for r in res["per_pair"]:
@@ -134,7 +134,7 @@ def near_misses(paths: list[str], n_boot: int = 2000) -> list[dict]:
             ratio = float(r["add"]) / (0.1 * d) if r.get("found") else float("inf")
             a = acc[(r.get("obj_name", str(r["obj_id"])), split, r["method"])]
             a["ratio"].append(ratio)
-            a["scene"].append(int(r["scene_id"]))
+            a["scene"].append(str(r.get("group") or r["scene_id"]))  # PairResult.group
     rows = []
     lo, mid, hi = NEAR_MISS_EDGES
     for (obj, split, method), a in sorted(acc.items()):

@@ -75,3 +75,25 @@ def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, caps
     assert "| tinybox | test | m | 3 |" in out and "| tinybox | test | m | 4 | 25.0 |" in out
     with pytest.raises(SystemExit):
         mod.main([str(tmp_path / "missing.json")])
+
+
+def test_real_frames_without_a_render_record_group_by_the_pairs_own_groups(tmp_path):
+    """Real pairs (evaluate_estimator.py on real_dev) carry no render record and one scene:
+    the intervals resample the pairs' ``group`` (shared-image components), not the scene."""
+    root = make_tiny_bop(tmp_path / "tiny", n_train=0, n_test=1, n_views=4)
+    metas = read_scene_meta(root / "test" / "000000", OBJ_ID)
+    rows = [
+        {"method": "m", "obj_id": OBJ_ID, "obj_name": "tinybox", "split": "test",
+         "scene_id": 0, "group": f"0/{i // 2}", "im_id": m.im_id, "found": True,
+         "add": 0.0, "T_ref_obj": m.T_cam_obj.tolist()}
+        for i, m in enumerate(metas)
+    ]  # fmt: skip
+    rows[0]["T_ref_obj"][2][3] += 1.0  # one pose 1 m too deep
+    res = tmp_path / "results.json"
+    res.write_text(json.dumps({"data": [str(root / "test")], "per_pair": rows,
+                               "seeds": {"render": {"test": None}}}))  # fmt: skip
+    mod = _script()
+    (row,) = mod.error_parts([str(res)], n_boot=200)
+    assert row["depth_alone_fails"].value == pytest.approx(0.25)
+    assert row["depth_alone_fails"].groups == 2  # two groups, not one scene
+    assert row["depth_alone_fails"].high > row["depth_alone_fails"].low
