@@ -45,7 +45,6 @@ __all__ = [
     "fused_center",
     "match_regions",
     "pair_scores",
-    "pick_reference_region",
 ]
 
 PIXEL_SIZE = (160, 120)
@@ -83,6 +82,11 @@ class StereoSpec:
 
 DEFAULT_SPEC = StereoSpec()
 """The scales every estimator uses unless told otherwise."""
+
+
+def _log_mass(regions: Sequence[Region]) -> np.ndarray:
+    """(N,) log of each component's summed probability (a zero mass floored at 1e-9)."""
+    return np.log(np.array([max(r.mass, 1e-9) for r in regions], np.float64))
 
 
 def pair_scores(
@@ -138,60 +142,13 @@ def pair_scores(
     err = np.linalg.norm((uv_ref - c_ref[ii]) * scale, axis=1)
     err += np.linalg.norm((uv_q - c_q[jj]) * scale, axis=1)
     depth = np.log(X[:, 2] / zs_ref[ii]) ** 2 + np.log(X_q[:, 2] / zs_q[jj]) ** 2
-    mass_ref = np.log(np.array([max(r.mass, 1e-9) for r in ref_regions]))
-    mass_q = np.log(np.array([max(r.mass, 1e-9) for r in query_regions]))
     out[ii, jj] = (
-        mass_ref[ii]
-        + mass_q[jj]
+        _log_mass(ref_regions)[ii]
+        + _log_mass(query_regions)[jj]
         - err**2 / (2 * spec.sigma_px**2)
         - depth / (2 * spec.sigma_log_depth**2)
     )
     return out
-
-
-def pick_reference_region(
-    ref_regions: Sequence[Region],
-    query_regions: Sequence[Region],
-    K_ref: np.ndarray,
-    K_query: np.ndarray,
-    T_query_ref: np.ndarray,
-    roi_spec: RoiSpec,
-    image_size: tuple[int, int],
-    spec: StereoSpec = DEFAULT_SPEC,
-) -> int:
-    """The index of the reference component both views agree on.
-
-    Args:
-        ref_regions: R >= 1 components on the reference, the most probable first.
-        query_regions: components on the query (may be empty).
-        K_ref: (3, 3) intrinsics of the reference mask.
-        K_query: (3, 3) intrinsics of the query mask.
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
-        roi_spec: the object's ``RoiSpec`` (its size-given depth).
-        image_size: (W, H) of both masks, pixels.
-        spec: the matching's scales.
-
-    Returns:
-        An index into ``ref_regions`` (0, the most probable, when nothing on the query agrees
-        better than its miss penalty allows).
-
-    Example:
-        >>> from estimator.geometry import project
-        >>> K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
-        >>> T = np.eye(4); T[0, 3] = -0.1                     # the query 10 cm to the right
-        >>> spec = RoiSpec(diameter=0.1, size_depth_factor=1.0)
-        >>> def region(X, K, mass):                           # a 30 px mask at 1 m
-        ...     c = project(np.array([X]), K)[0][0]
-        ...     return Region(c, (c[0] - 15, c[1] - 15, c[0] + 15, c[1] + 15), 30.0, 700, mass)
-        >>> target, lookalike = [0.0, 0.0, 1.0], [-0.3, 0.1, 1.0]
-        >>> ref = [region(lookalike, K, 900.0), region(target, K, 500.0)]
-        >>> target_q = (T @ np.array([*target, 1.0]))[:3]
-        >>> pick_reference_region(ref, [region(target_q, K, 600.0)], K, K, T, spec, (320, 240))
-        1
-    """
-    return match_regions(
-        ref_regions, query_regions, K_ref, K_query, T_query_ref, roi_spec, image_size, spec
-    )[0]
 
 
 def match_regions(
@@ -217,15 +174,30 @@ def match_regions(
         spec: the matching's scales.
 
     Returns:
-        ``(i, j)``: the index into ``ref_regions`` and into ``query_regions``, ``j`` None when
-        the chosen reference component has no partner (its miss score won).
+        ``(i, j)``: the index into ``ref_regions`` (0, the most probable, when nothing on the
+        query agrees better than its miss penalty allows) and into ``query_regions``, ``j``
+        None when the chosen reference component has no partner (its miss score won).
+
+    Example:
+        >>> from estimator.geometry import project
+        >>> K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+        >>> T = np.eye(4); T[0, 3] = -0.1                     # the query 10 cm to the right
+        >>> spec = RoiSpec(diameter=0.1, size_depth_factor=1.0)
+        >>> def region(X, K, mass):                           # a 30 px mask at 1 m
+        ...     c = project(np.array([X]), K)[0][0]
+        ...     return Region(c, (c[0] - 15, c[1] - 15, c[0] + 15, c[1] + 15), 30.0, 700, mass)
+        >>> target, lookalike = [0.0, 0.0, 1.0], [-0.3, 0.1, 1.0]
+        >>> ref = [region(lookalike, K, 900.0), region(target, K, 500.0)]
+        >>> target_q = (T @ np.array([*target, 1.0]))[:3]
+        >>> match_regions(ref, [region(target_q, K, 600.0)], K, K, T, spec, (320, 240))
+        (1, 0)
     """
     if not ref_regions:
         raise ValueError("ref_regions: expected at least one component")
     scores = pair_scores(
         ref_regions, query_regions, K_ref, K_query, T_query_ref, roi_spec, image_size, spec
     )
-    miss = np.log(np.array([max(r.mass, 1e-9) for r in ref_regions])) - spec.miss_penalty
+    miss = _log_mass(ref_regions) - spec.miss_penalty
     matched = scores.max(axis=1, initial=-np.inf)
     i = int(np.argmax(np.maximum(matched, miss)))
     return i, (int(np.argmax(scores[i])) if matched[i] > miss[i] else None)

@@ -8,7 +8,7 @@ from estimator.geometry import project
 from estimator.model import EstimatorConfig, TwoViewEstimator, inference
 from estimator.model.records import Localisation
 from estimator.roi import Region, RoiSpec
-from estimator.stereo_localisation import StereoSpec, pair_scores, pick_reference_region
+from estimator.stereo_localisation import StereoSpec, match_regions, pair_scores
 from estimator.types import View
 
 K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
@@ -40,7 +40,7 @@ def test_the_component_the_query_agrees_with_wins_over_a_more_probable_lookalike
     ref = [_region(LOOKALIKE, 900.0), _region(TARGET, 500.0)]
     # the query sees the target, and the lookalike at another place (it moved: no match)
     query = [_region([0.2, -0.1, 1.1], 950.0, T), _region(TARGET, 600.0, T)]
-    assert pick_reference_region(ref, query, K, K, T, SPEC, (320, 240)) == 1
+    assert match_regions(ref, query, K, K, T, SPEC, (320, 240))[0] == 1
     scores = pair_scores(ref, query, K, K, T, SPEC, (320, 240))
     assert scores.shape == (2, 2) and np.argmax(scores[1]) == 1
     assert scores[1, 1] > scores.max(axis=1)[0]
@@ -49,9 +49,9 @@ def test_the_component_the_query_agrees_with_wins_over_a_more_probable_lookalike
 def test_no_query_component_or_no_agreement_keeps_the_most_probable():
     T = _pose(0.1)
     ref = [_region(LOOKALIKE, 900.0), _region(TARGET, 500.0)]
-    assert pick_reference_region(ref, [], K, K, T, SPEC, (320, 240)) == 0
+    assert match_regions(ref, [], K, K, T, SPEC, (320, 240))[0] == 0
     far = [_region([0.4, 0.3, 1.5], 600.0, T)]  # agrees with neither
-    assert pick_reference_region(ref, far, K, K, T, SPEC, (320, 240)) == 0
+    assert match_regions(ref, far, K, K, T, SPEC, (320, 240))[0] == 0
 
 
 def test_the_size_depth_term_separates_components_on_the_same_epipolar_line():
@@ -62,7 +62,7 @@ def test_the_size_depth_term_separates_components_on_the_same_epipolar_line():
     ref = [_region(TARGET, 500.0), _region(near, 450.0)]
     # the query's component is where the near candidate would be (its own size: 0.6 m)
     query = [_region(near, 500.0, T)]
-    assert pick_reference_region(ref, query, K, K, T, SPEC, (320, 240)) == 1
+    assert match_regions(ref, query, K, K, T, SPEC, (320, 240))[0] == 1
 
 
 def test_points_behind_a_camera_score_minus_inf():
@@ -79,7 +79,7 @@ def test_stereo_spec_and_inputs_are_checked():
     with pytest.raises(ValueError, match="max_regions"):
         StereoSpec(max_regions=0)
     with pytest.raises(ValueError, match="ref_regions"):
-        pick_reference_region([], [], K, K, _pose(0.1), SPEC, (320, 240))
+        match_regions([], [], K, K, _pose(0.1), SPEC, (320, 240))
 
 
 def test_mask_regions_ranks_by_mass_and_limits():
@@ -186,7 +186,7 @@ def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monk
 
 
 def test_fused_center_trusts_the_triangulation_on_a_wide_baseline_and_the_size_on_a_short_one():
-    from estimator.stereo_localisation import fused_center, match_regions
+    from estimator.stereo_localisation import fused_center
 
     X = np.array([0.05, -0.02, 1.0])
     ref = _region(X, 500.0)
