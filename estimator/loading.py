@@ -81,8 +81,10 @@ def load_estimator(
         from estimator.precision import check_precision
 
         check_precision(precision)  # a clear error for a bad value, whatever the estimator
-    if localisation is not None and localisation not in ("reference", "two-view"):
-        raise ValueError(f"localisation: expected 'reference' or 'two-view', got {localisation!r}")
+    if localisation is not None:
+        from estimator.stereo_localisation import check_localisation
+
+        check_localisation(localisation)  # a clear error for a bad value, whatever the estimator
     if isinstance(spec, str) and spec == ANALYTIC:
         if object_model is None:
             raise ValueError("object_model: the analytic surrogate needs the target object")

@@ -40,12 +40,26 @@ from estimator.roi import Region, RoiSpec, center_from_region
 
 __all__ = [
     "DEFAULT_SPEC",
+    "LOCALISATIONS",
     "PIXEL_SIZE",
     "StereoSpec",
+    "check_localisation",
     "fused_center",
     "match_regions",
     "pair_scores",
 ]
+
+LOCALISATIONS = ("reference", "two-view")
+"""Which views pick the object's mask component (``TwoViewEstimator.localisation``): the
+reference's most probable one, or the one both views agree on (this module)."""
+
+
+def check_localisation(localisation: str) -> str:
+    """``localisation`` itself, or a ``ValueError`` naming it unless one of ``LOCALISATIONS``."""
+    if localisation not in LOCALISATIONS:
+        raise ValueError(f"localisation: expected one of {LOCALISATIONS}, got {localisation!r}")
+    return localisation
+
 
 PIXEL_SIZE = (160, 120)
 """Reprojection errors are measured in pixels at this (W, H), as the centre errors elsewhere."""

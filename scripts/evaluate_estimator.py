@@ -14,8 +14,8 @@ import argparse
 import sys
 
 from estimator.evaluation import METHODS, EvalConfig, run_evaluation
-from estimator.model.network import LOCALISATIONS
 from estimator.precision import PRECISIONS
+from estimator.stereo_localisation import LOCALISATIONS
 
 
 def main(argv: list[str] | None = None) -> int:

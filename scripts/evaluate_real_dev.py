@@ -23,7 +23,7 @@ from estimator.evaluation.intervals import bootstrap_mean
 from estimator.evaluation.real_dev import evaluate_real_pairs
 from estimator.io import atomic_write_json
 from estimator.loading import load_estimator
-from estimator.model.network import LOCALISATIONS
+from estimator.stereo_localisation import LOCALISATIONS
 
 REAL_DEV = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo" / "real_dev"
 

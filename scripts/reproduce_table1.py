@@ -34,7 +34,7 @@ from pathlib import Path
 import yaml
 
 from estimator.evaluation.ablation import run_queue
-from estimator.model.network import LOCALISATIONS
+from estimator.stereo_localisation import LOCALISATIONS
 
 OBJECTS: dict[str, tuple[str, str]] = {
     "mug": ("mug", ""),

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from estimator.evaluation.methods import METHODS
-from estimator.model.network import LOCALISATIONS
 from estimator.precision import check_precision
+from estimator.stereo_localisation import check_localisation
 
 __all__ = ["EvalConfig"]
 
@@ -49,7 +49,4 @@ class EvalConfig:
                 f"methods: expected a non-empty subset of {METHODS}, got {bad or '()'}"
             )
         check_precision(self.precision)
-        if self.localisation not in LOCALISATIONS:
-            raise ValueError(
-                f"localisation: expected one of {LOCALISATIONS}, got {self.localisation!r}"
-            )
+        check_localisation(self.localisation)

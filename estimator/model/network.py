@@ -48,12 +48,10 @@ from estimator.model.records import (
     RoiView,
 )
 from estimator.roi import RoiSpec
+from estimator.stereo_localisation import check_localisation
 from estimator.types import Estimate, Reference, View
 
-__all__ = ["LOCALISATIONS", "TwoViewEstimator"]
-
-LOCALISATIONS = ("reference", "two-view")
-"""The values of ``TwoViewEstimator.localisation``."""
+__all__ = ["TwoViewEstimator"]
 
 
 class TwoViewEstimator(nn.Module):
@@ -164,14 +162,12 @@ class TwoViewEstimator(nn.Module):
         """Pick the reference mask's component from ``"reference"`` or ``"two-view"``.
 
         Args:
-            localisation: one of ``LOCALISATIONS`` (see :attr:`localisation`).
+            localisation: one of ``stereo_localisation.LOCALISATIONS`` (see :attr:`localisation`).
 
         Returns:
             self.
         """
-        if localisation not in LOCALISATIONS:
-            raise ValueError(f"localisation: expected one of {LOCALISATIONS}, got {localisation!r}")
-        self.localisation = localisation
+        self.localisation = check_localisation(localisation)
         return self
 
     # ------------------------------------------------------------------ forward
