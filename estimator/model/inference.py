@@ -161,7 +161,18 @@ def encode_reference(
         if loc.region is None:
             return Reference(ref, loc.center_ref, None)
         center = loc.center_ref
-    center = check_point("center", center)
+    return _reference_at(model, ref, rgb, K, check_point("center", center), loc)
+
+
+def _reference_at(
+    model: TwoViewEstimator,
+    ref: View,
+    rgb: np.ndarray,
+    K: np.ndarray,
+    center: np.ndarray,
+    loc: Localisation | None,
+) -> Reference:
+    """The reference cut around ``center`` (3,) and encoded (no crop within 5 cm of it)."""
     if center[2] <= 0.05:
         return Reference(ref, center, None)
     box = roi.reference_box(center, K, model.roi_spec)
@@ -214,10 +225,8 @@ def recentre_with_query(
     if i == 0 and j is None:
         return ref
     center = fused_center(regions[i], None if j is None else q_regions[j], *args)
-    rgb = np.asarray(ref.view.rgb)
-    K = np.asarray(ref.view.K, np.float64)
-    box = roi.reference_box(center, K, model.roi_spec)
-    return Reference(ref.view, center, _encode_crop(model, rgb, K, box, loc))
+    rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
+    return _reference_at(model, ref.view, rgb, K, center, loc)
 
 
 def encode_query(
