@@ -145,7 +145,10 @@ def evaluate_real_pairs(
         ref = bop.load_view(m_ref, load_depth=False)
         query = bop.load_view(m_q, load_depth=False)
         ref_v = View(ref.rgb, ref.K, np.eye(4))
-        loc = estimator.localise(ref.rgb, ref.K)
+        enc = estimator.encode_reference(ref_v)
+        loc = None if enc.features is None else enc.features.localisation
+        if loc is None:  # nothing found: the mask is still scored
+            loc = estimator.localise(ref.rgb, ref.K)
         h, w = ref.rgb.shape[:2]
         K_net = scale_intrinsics(ref.K, W / w, H / h)
         sil = silhouette(obj, m_ref.T_cam_obj, K_net, (W, H))
@@ -155,7 +158,6 @@ def evaluate_real_pairs(
         c_true = transform_points(m_ref.T_cam_obj, np.asarray(obj.center)[None])
         uv_true, _ = project(c_true, K_net)
         query_v = View(query.rgb, query.K, np.eye(4))
-        enc = estimator.encode_reference(ref_v)
         if getattr(estimator, "localisation", "reference") == "two-view":
             enc = recentre_with_query(estimator, enc, query_v, T_qr)  # the component chosen
         centroid = None  # the chosen component's centroid (its centre projected), config pixels
