@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.evaluation.compare import compare, load_per_pair
+from estimator.evaluation.intervals import bootstrap_mean, paired_difference
 
 __all__ = [
     "CENTRE_PX",
@@ -239,8 +240,6 @@ def localisation_table(
     Returns:
         The table, or ``""`` when the baseline has no localisation file yet.
     """
-    from estimator.evaluation.intervals import bootstrap_mean
-
     base_path = Path(results_dir) / baseline / LOCALISATION_FILE
     if not base_path.exists():
         return ""
@@ -260,7 +259,7 @@ def localisation_table(
             a = np.array([row[k][i] for k in keys])
             b = np.array([base[k][i] for k in keys])
             cells.append(bootstrap_mean(a, groups, n_boot).format(scale, digits))
-            diff = bootstrap_mean(a - b, groups, n_boot).format(scale, digits)
+            diff = paired_difference(a, b, groups, n_boot).format(scale, digits)
             cells.append("-" if name == baseline else diff)
         centre = np.array([row[k][2] for k in keys])
         cells.append(f"{np.median(centre):.1f}")
