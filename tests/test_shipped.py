@@ -1,0 +1,73 @@
+"""The shipped model files: each in ``checkpoints/manifest.json``, intact, and for its object.
+
+A file added to ``checkpoints/`` without ``scripts/ship.py``, a manifest entry whose file is
+gone, a hash or size that no longer matches, or a model whose stored object, objective or
+config disagree with its name fails here, before a user's ``make demo`` or evaluation does.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from estimator import manifest
+from estimator.objects import LMO_NAMES, ObjectModel
+from estimator.types import same_object
+
+REPO = Path(__file__).resolve().parents[1]
+CHECKPOINTS = REPO / "checkpoints"
+ENTRIES = json.loads((CHECKPOINTS / manifest.MANIFEST_NAME).read_text())
+MODELS = sorted(name for name in ENTRIES if name.endswith(".pt"))
+NAME = re.compile(r"^(estimator|estimator-nview|pvnet)-(mug|lmo-(?P<lmo>[a-z]+))\.pt$")
+
+
+def test_the_folder_and_the_manifest_list_the_same_files():
+    on_disk = {p.name for p in CHECKPOINTS.iterdir() if p.name != manifest.MANIFEST_NAME}
+    assert on_disk == set(ENTRIES), (
+        f"in checkpoints/ but not in the manifest: {sorted(on_disk - set(ENTRIES))}; "
+        f"in the manifest but missing: {sorted(set(ENTRIES) - on_disk)}"
+    )
+
+
+@pytest.mark.parametrize("name", sorted(ENTRIES))
+def test_every_shipped_file_matches_its_entry(name):
+    path = CHECKPOINTS / name
+    entry = manifest.verify(path)  # raises on a hash mismatch
+    assert entry is not None
+    assert entry["bytes"] == path.stat().st_size
+    assert path.stat().st_size < 16 * 2**20, "shipped files stay a few MB"
+    config = entry.get("config")
+    assert config and (REPO / config).is_file(), f"{name}: its config {config!r} is not in the repo"
+    assert config in entry["command"], f"{name}: the command does not use its config"
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_every_shipped_model_loads_for_the_object_its_name_and_config_say(name):
+    from estimator.model.network import TwoViewEstimator
+
+    match = NAME.match(name)
+    assert match, f"{name}: expected <estimator|estimator-nview|pvnet>-<mug|lmo-NAME>.pt"
+    model = TwoViewEstimator.load(CHECKPOINTS / name)
+    config = yaml.safe_load((REPO / ENTRIES[name]["config"]).read_text())
+    obj = model.object_model
+    assert int(obj.obj_id) == int(config["obj_id"])
+    if match["lmo"]:
+        assert LMO_NAMES.get(int(obj.obj_id)) == match["lmo"] == obj.name
+    else:
+        assert obj.name == "mug"
+    pvnet = (config.get("estimator") or {}).get("objective") == "pvnet"
+    assert pvnet == name.startswith("pvnet-")
+    assert (model.config.objective == "pvnet") == pvnet
+
+
+@pytest.mark.parametrize("name", [m for m in MODELS if "-lmo-" in m])
+def test_lmo_models_store_the_real_mesh_they_were_trained_on(name, lmo_dir):
+    from estimator.model.network import TwoViewEstimator
+
+    stored = TwoViewEstimator.load(CHECKPOINTS / name).object_model
+    real = ObjectModel.from_bop(lmo_dir / "models", int(stored.obj_id))
+    assert same_object(stored, real), f"{name}: keypoints or diameter differ from the LM-O mesh"
