@@ -24,6 +24,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "feature_registration": ("resized", "strided"),
     "solver": ("soft_ransac", "svd"),
     "query_fusion": ("concat", "mean_var"),
+    "view_keypoint_symmetry": ("as_rendered", "canonical"),
 }
 """The string fields and the values each may take (checked in ``__post_init__``)."""
 
@@ -125,6 +126,12 @@ class EstimatorConfig:
     """Weight of the segmentation BCE (both views)."""
     vertex_weight: float = 1.0
     """Weight of PVNet's vector-field smooth-L1 inside the mask (both views)."""
+    view_keypoint_symmetry: str = "as_rendered"
+    """Which of a symmetric object's equivalent poses the vector-field targets follow:
+    "as_rendered" (the pose the renderer drew; every shipped model) or "canonical" (in each
+    view the equivalent pose whose rotation is nearest the camera's axes,
+    ``losses.canonical_pose``, so views that look alike get one target instead of a blend of
+    symmetric twins; README, the eggbox's PVNet). No effect on an object without symmetries."""
     min_mask_pixels: int = 8
     """``found=False`` when the localised reference mask has fewer pixels with p > 0.5."""
 
@@ -271,5 +278,6 @@ LEGACY_DEFAULTS: dict[str, Any] = {
     "feature_registration": "resized",
     "fine_center_grad": False,
     "query_fusion": "concat",
+    "view_keypoint_symmetry": "as_rendered",
 }
 """What a config file without these fields was trained with (``EstimatorConfig.from_dict``)."""

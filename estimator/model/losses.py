@@ -17,7 +17,29 @@ from estimator.features import ViewFeatures
 from estimator.model.config import EstimatorConfig
 from estimator.model.records import EstimatorOutput, EstimatorTargets, LevelOutput, LossTerms
 
-__all__ = ["joint_loss", "keypoint_targets", "level_loss", "view_losses"]
+__all__ = ["canonical_pose", "joint_loss", "keypoint_targets", "level_loss", "view_losses"]
+
+
+def canonical_pose(T_cam_obj: torch.Tensor, symmetries: torch.Tensor) -> torch.Tensor:
+    """The equivalent pose ``T_cam_obj @ S_s`` whose rotation is nearest the identity.
+
+    Every pose of a symmetric object's class ``{T @ S_s}`` maps to the same member (the one
+    with the largest ``trace(R)``, the smallest rotation angle), so a view's target depends
+    on what the view shows, not on which twin the renderer drew. It jumps where two members
+    tie, a measure-zero set of poses.
+
+    Args:
+        T_cam_obj: (B, 4, 4) object poses in a camera frame, metres.
+        symmetries: (S, 4, 4) the object's symmetry transforms, identity first.
+
+    Returns:
+        (B, 4, 4) the canonical member of each pose's class.
+    """
+    if symmetries.shape[0] == 1:
+        return T_cam_obj
+    T_sym = T_cam_obj[:, None] @ symmetries.to(T_cam_obj.dtype)  # (B, S, 4, 4)
+    trace = T_sym[..., :3, :3].diagonal(dim1=-2, dim2=-1).sum(-1)  # (B, S)
+    return T_sym[torch.arange(T_cam_obj.shape[0], device=trace.device), trace.argmax(1)]
 
 
 def keypoint_targets(
@@ -162,8 +184,13 @@ def joint_loss(
         pose_f, kpt_f, kl_f = level_loss(
             outputs.fine, T_gt, c.fine_sigma_cells, keypoints_obj, symmetries, c
         )
-    kp_query = geometry.transform_points(outputs.T_query_ref, kp_gt)  # (B, N, 3)
-    seg_r, vert_r = view_losses(outputs.ref, targets.mask_ref, kp_gt, outputs.K)
+    kp_ref, kp_query = kp_gt, geometry.transform_points(outputs.T_query_ref, kp_gt)  # (B, N, 3)
+    if c.view_keypoint_symmetry == "canonical":  # each view its own canonical twin
+        kp = keypoints_obj.to(T_gt.dtype).expand(B, -1, -1)
+        kp_ref = geometry.transform_points(canonical_pose(T_gt, symmetries), kp)
+        T_query_obj = outputs.T_query_ref.to(T_gt.dtype) @ T_gt
+        kp_query = geometry.transform_points(canonical_pose(T_query_obj, symmetries), kp)
+    seg_r, vert_r = view_losses(outputs.ref, targets.mask_ref, kp_ref, outputs.K)
     K_query = outputs.K if outputs.K_query is None else outputs.K_query
     seg_q, vert_q = view_losses(outputs.query, targets.mask_query, kp_query, K_query)
     seg = 0.5 * (seg_r + seg_q)

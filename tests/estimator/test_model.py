@@ -493,3 +493,44 @@ def test_predict_refuses_intrinsics_for_another_resolution():
     T[0, 3] = 0.1
     with pytest.raises(ValueError, match="K: principal point"):
         est.predict(rgb, rgb, K_big, T)
+
+
+def test_canonical_pose_is_one_member_of_each_symmetry_class():
+    from estimator.model.losses import canonical_pose
+
+    flip = torch.tensor(np.diag([-1.0, -1.0, 1.0, 1.0]))  # 180 degrees about z
+    syms = torch.stack([torch.eye(4, dtype=torch.float64), flip])
+    T = torch.eye(4, dtype=torch.float64).repeat(64, 1, 1)
+    T[:, :3, :3] = torch.as_tensor(Rotation.random(64, random_state=0).as_matrix())
+    T[:, :3, 3] = torch.randn(64, 3, dtype=torch.float64)
+    a, b = canonical_pose(T, syms), canonical_pose(T @ flip, syms)
+    assert torch.allclose(a, b)  # the same member from either twin
+    assert ((a == T).all((1, 2)) | (a == T @ flip).all((1, 2))).all()  # and one of them
+    trace = lambda M: M[:, :3, :3].diagonal(dim1=-2, dim2=-1).sum(-1)  # noqa: E731
+    assert (trace(a) >= torch.maximum(trace(T), trace(T @ flip)) - 1e-12).all()
+    assert torch.equal(canonical_pose(T, syms[:1]), T)  # no symmetries: unchanged
+
+
+@pytest.mark.parametrize("setting", ["as_rendered", "canonical"])
+def test_canonical_view_targets_do_not_depend_on_the_rendered_twin(setting):
+    flip = np.diag([-1.0, -1.0, 1.0, 1.0])
+    sym_box = ObjectModel.from_mesh(
+        trimesh.creation.box(extents=EXTENTS), name="sym", symmetries=np.stack([np.eye(4), flip])
+    )
+    cfg = dataclasses.replace(EstimatorConfig.preset("tiny"), view_keypoint_symmetry=setting)
+    torch.manual_seed(0)
+    model = TwoViewEstimator(cfg, sym_box).eval()
+    pairs, K = make_pairs(cfg, 2)
+    inp, tgt = to_batch(model, pairs, K)
+    with torch.no_grad():
+        out = model(inp)
+        a = model.loss(out, tgt)
+        b = model.loss(out, tgt._replace(T_ref_obj=tgt.T_ref_obj @ torch.tensor(flip).float()))
+    same = torch.allclose(a.vertex, b.vertex, rtol=1e-5, atol=1e-7)
+    assert same == (setting == "canonical"), (a.vertex, b.vertex)
+    assert torch.isfinite(a.vertex) and a.vertex > 0
+
+
+def test_view_keypoint_symmetry_rejects_unknown_values():
+    with pytest.raises(ValueError, match="view_keypoint_symmetry"):
+        dataclasses.replace(EstimatorConfig.preset("tiny"), view_keypoint_symmetry="nearest")
