@@ -172,7 +172,8 @@ def joint_loss(
     c = config
     T_gt = targets.T_ref_obj.to(outputs.K.dtype)
     B = T_gt.shape[0]
-    kp_gt = geometry.transform_points(T_gt, keypoints_obj.to(T_gt.dtype).expand(B, -1, -1))
+    kp_obj = keypoints_obj.to(T_gt.dtype).expand(B, -1, -1)  # (B, N, 3)
+    kp_gt = geometry.transform_points(T_gt, kp_obj)
     zero = kp_gt.new_zeros(())
     pose_c = kpt_c = kl_c = zero
     if outputs.coarse is not None:  # None: the "pvnet" objective (view losses only)
@@ -186,10 +187,9 @@ def joint_loss(
         )
     kp_ref, kp_query = kp_gt, geometry.transform_points(outputs.T_query_ref, kp_gt)  # (B, N, 3)
     if c.view_keypoint_symmetry == "canonical":  # each view its own canonical twin
-        kp = keypoints_obj.to(T_gt.dtype).expand(B, -1, -1)
-        kp_ref = geometry.transform_points(canonical_pose(T_gt, symmetries), kp)
+        kp_ref = geometry.transform_points(canonical_pose(T_gt, symmetries), kp_obj)
         T_query_obj = outputs.T_query_ref.to(T_gt.dtype) @ T_gt
-        kp_query = geometry.transform_points(canonical_pose(T_query_obj, symmetries), kp)
+        kp_query = geometry.transform_points(canonical_pose(T_query_obj, symmetries), kp_obj)
     seg_r, vert_r = view_losses(outputs.ref, targets.mask_ref, kp_ref, outputs.K)
     K_query = outputs.K if outputs.K_query is None else outputs.K_query
     seg_q, vert_q = view_losses(outputs.query, targets.mask_query, kp_query, K_query)

@@ -433,20 +433,30 @@ def test_vertex_loss_equals_the_masked_mean_over_the_full_field(tiny):
     assert torch.allclose(vertex, expected, rtol=1e-5)
 
 
-def test_symmetric_object_loss_is_the_same_for_every_equivalent_truth():
-    flip = np.diag([-1.0, -1.0, 1.0, 1.0])  # 180 degrees about the box's z axis
+FLIP = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""180 degrees about the box's z axis: the symmetric test box's one non-trivial symmetry."""
+
+
+def _symmetric_box_batch(cfg):
+    """A seeded model of the box with symmetries (identity, FLIP), a batch of two pairs, and
+    its targets with the reference pose replaced by the flipped twin: (model, inp, tgt, flipped)."""
     sym_box = ObjectModel.from_mesh(
-        trimesh.creation.box(extents=EXTENTS), name="sym", symmetries=np.stack([np.eye(4), flip])
+        trimesh.creation.box(extents=EXTENTS), name="sym", symmetries=np.stack([np.eye(4), FLIP])
     )
-    cfg = EstimatorConfig.preset("tiny")
     torch.manual_seed(0)
     model = TwoViewEstimator(cfg, sym_box).eval()
     pairs, K = make_pairs(cfg, 2)
     inp, tgt = to_batch(model, pairs, K)
+    flipped = tgt._replace(T_ref_obj=tgt.T_ref_obj @ torch.tensor(FLIP, dtype=torch.float32))
+    return model, inp, tgt, flipped
+
+
+def test_symmetric_object_loss_is_the_same_for_every_equivalent_truth():
+    cfg = EstimatorConfig.preset("tiny")
+    model, inp, tgt, flipped = _symmetric_box_batch(cfg)
     with torch.no_grad():
         out = model(inp)
         a = model.loss(out, tgt)
-        flipped = tgt._replace(T_ref_obj=tgt.T_ref_obj @ torch.tensor(flip, dtype=torch.float32))
         b = model.loss(out, flipped)
     for name in ("pose_coarse", "keypoint_coarse", "kl_coarse", "pose_fine", "keypoint_fine"):
         assert torch.allclose(getattr(a, name), getattr(b, name), rtol=1e-4, atol=1e-6), name
@@ -498,7 +508,7 @@ def test_predict_refuses_intrinsics_for_another_resolution():
 def test_canonical_pose_is_one_member_of_each_symmetry_class():
     from estimator.model.losses import canonical_pose
 
-    flip = torch.tensor(np.diag([-1.0, -1.0, 1.0, 1.0]))  # 180 degrees about z
+    flip = torch.tensor(FLIP)
     syms = torch.stack([torch.eye(4, dtype=torch.float64), flip])
     T = torch.eye(4, dtype=torch.float64).repeat(64, 1, 1)
     T[:, :3, :3] = torch.as_tensor(Rotation.random(64, random_state=0).as_matrix())
@@ -513,19 +523,12 @@ def test_canonical_pose_is_one_member_of_each_symmetry_class():
 
 @pytest.mark.parametrize("setting", ["as_rendered", "canonical"])
 def test_canonical_view_targets_do_not_depend_on_the_rendered_twin(setting):
-    flip = np.diag([-1.0, -1.0, 1.0, 1.0])
-    sym_box = ObjectModel.from_mesh(
-        trimesh.creation.box(extents=EXTENTS), name="sym", symmetries=np.stack([np.eye(4), flip])
-    )
     cfg = dataclasses.replace(EstimatorConfig.preset("tiny"), view_keypoint_symmetry=setting)
-    torch.manual_seed(0)
-    model = TwoViewEstimator(cfg, sym_box).eval()
-    pairs, K = make_pairs(cfg, 2)
-    inp, tgt = to_batch(model, pairs, K)
+    model, inp, tgt, flipped = _symmetric_box_batch(cfg)
     with torch.no_grad():
         out = model(inp)
         a = model.loss(out, tgt)
-        b = model.loss(out, tgt._replace(T_ref_obj=tgt.T_ref_obj @ torch.tensor(flip).float()))
+        b = model.loss(out, flipped)
     same = torch.allclose(a.vertex, b.vertex, rtol=1e-5, atol=1e-7)
     assert same == (setting == "canonical"), (a.vertex, b.vertex)
     assert torch.isfinite(a.vertex) and a.vertex > 0
