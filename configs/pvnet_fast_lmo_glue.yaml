@@ -1,4 +1,4 @@
-# PVNet as its own model for the LM-O glue mesh (issue 16's eight objects; not trained yet): the same feature network, data, RoI crops,
+# PVNet as its own model for the LM-O glue mesh (issue 16's eight objects; shipped as checkpoints/pvnet-lmo-glue.pt, steps=3000 as the glue estimator's, 4344 s fp32): the same feature network, data, RoI crops,
 # augmentation, schedule and loop as the two-view estimator, trained on PVNet's loss only
 # (segmentation BCE + vector-field smooth-L1 on both crops, and the localisation's BCE);
 # validated by voting + EPnP on the reference crops. The monocular and late-fusion baselines
@@ -16,7 +16,11 @@ preset: fast
 # the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); prior_depth = the training pairs'
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
-estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32}   # the feature net alone
+estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32, view_keypoint_symmetry: canonical}
+# the feature net alone; the glue is symmetric, so each view's vector-field targets follow one
+# twin, the canonical one (losses.canonical_pose): as rendered, the eggbox's PVNet voted a
+# blend of the twins (monocular depth 2.14x, 0 % ADD-S); canonical came nearer on its val
+# (mean ADD-S 0.26/0.36 m vs 1.29/0.96 m at 500/1000 steps)
 # (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the decoder's last layers: with
 # the fast preset's 16 the 18 vector-field channels come from 16 features (a 16-channel run
 # voted keypoints 10-30 px off and scored 0 % on val after 3000 steps)
