@@ -17,13 +17,13 @@ preset: fast
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
 estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32, view_keypoint_symmetry: canonical}
-# the feature net alone; the glue is symmetric, so each view's vector-field targets follow one
-# twin, the canonical one (losses.canonical_pose): as rendered, the eggbox's PVNet voted a
-# blend of the twins (monocular depth 2.14x, 0 % ADD-S); canonical came nearer on its val
-# (mean ADD-S 0.26/0.36 m vs 1.29/0.96 m at 500/1000 steps)
-# (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the decoder's last layers: with
-# the fast preset's 16 the 18 vector-field channels come from 16 features (a 16-channel run
-# voted keypoints 10-30 px off and scored 0 % on val after 3000 steps)
+# the feature net alone (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the
+# decoder's last layers: with the fast preset's 16 the 18 vector-field channels come from 16
+# features (a 16-channel run voted keypoints 10-30 px off and scored 0 % on val after 3000 steps).
+# The glue is symmetric, so each view's vector-field targets follow one twin, the canonical one
+# (losses.canonical_pose): as rendered, the eggbox's PVNet voted a blend of the twins (monocular
+# depth 2.14x, 0 % ADD-S); canonical came nearer on the eggbox's val (mean ADD-S 0.26/0.36 m vs
+# 1.29/0.96 m at 500/1000 steps)
 steps: 6000             # the two-view model's steps and batch, at 1.09x its step cost (fp32, 2 threads: 0.61 vs 0.56 s)
 batch_size: 4
 lr: 0.001
