@@ -1,4 +1,4 @@
-# The "fast" estimator (issue 16's eight LM-O objects; not trained yet) for the real LM-O holepuncher mesh (obj_id 12), rendered in its scanned colours,
+# The "fast" estimator (issue 16's eight LM-O objects; shipped as checkpoints/estimator-lmo-holepuncher.pt, trained with steps=3000 as the glue, 4483 s fp32 on a 2-core CPU whose steps took 1.41 s) for the real LM-O holepuncher mesh (obj_id 12), rendered in its scanned colours,
 # trained on crops around the object (estimator.roi) from cameras aimed anywhere, 0.3-1.3 m away.
 #
 # Data (rendered once, ~5 min at 320x240; envs.viewpoints draws the cameras):

@@ -1,4 +1,4 @@
-# PVNet as its own model for the LM-O holepuncher mesh (issue 16's eight objects; not trained yet): the same feature network, data, RoI crops,
+# PVNet as its own model for the LM-O holepuncher mesh (issue 16's eight objects; shipped as checkpoints/pvnet-lmo-holepuncher.pt, steps=3000 as the holepuncher estimator's, 4550 s fp32): the same feature network, data, RoI crops,
 # augmentation, schedule and loop as the two-view estimator, trained on PVNet's loss only
 # (segmentation BCE + vector-field smooth-L1 on both crops, and the localisation's BCE);
 # validated by voting + EPnP on the reference crops. The monocular and late-fusion baselines

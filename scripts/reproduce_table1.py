@@ -41,7 +41,7 @@ OBJECTS: dict[str, tuple[str, str]] = {
     "ape": ("lmo:1", "_lmo_ape"),
     "duck": ("lmo:9", "_lmo_duck"),
     "driller": ("lmo:8", "_lmo_driller"),
-    # the rest of LM-O's eight (issue 16): all shipped but the holepuncher (configs committed)
+    # the rest of LM-O's eight (issue 16), all shipped (the glue and holepuncher with steps=3000)
     "can": ("lmo:5", "_lmo_can"),
     "cat": ("lmo:6", "_lmo_cat"),
     "eggbox": ("lmo:10", "_lmo_eggbox"),
