@@ -20,7 +20,7 @@ preset: fast
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
 estimator: {coarse_shape: [16, 16, 16], coarse_spacing: 0.03}
-steps: 6000
+steps: 3000             # the shipped model's; the other six objects' 6000 did not fit a session on a CPU twice as slow (1.4 s a step)
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
@@ -33,7 +33,7 @@ roi_depth_scale: [0.8, 1.25]
 val_every: 500
 ckpt_every: 100
 log_every: 10
-out_dir: runs/estimator-wild-lmo-glue
+out_dir: runs/estimator-wild-lmo-glue-3k
 seed: 0
 num_workers: 1
 augment: true

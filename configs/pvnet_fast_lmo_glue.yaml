@@ -24,7 +24,7 @@ estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32, view_keyp
 # (losses.canonical_pose): as rendered, the eggbox's PVNet voted a blend of the twins (monocular
 # depth 2.14x, 0 % ADD-S); canonical came nearer on the eggbox's val (mean ADD-S 0.26/0.36 m vs
 # 1.29/0.96 m at 500/1000 steps)
-steps: 6000             # the two-view model's steps and batch, at 1.09x its step cost (fp32, 2 threads: 0.61 vs 0.56 s)
+steps: 3000             # the shipped model's (the other six: 6000); the two-view model's steps and batch, at 1.09x its step cost (fp32, 2 threads: 0.61 vs 0.56 s)
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
@@ -37,7 +37,7 @@ roi_depth_scale: [0.8, 1.25]
 val_every: 500
 ckpt_every: 100
 log_every: 10
-out_dir: runs/pvnet-wild-lmo-glue
+out_dir: runs/pvnet-wild-lmo-glue-3k
 seed: 0
 num_workers: 1
 augment: true

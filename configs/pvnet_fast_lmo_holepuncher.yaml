@@ -20,7 +20,7 @@ estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32}   # the f
 # (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the decoder's last layers: with
 # the fast preset's 16 the 18 vector-field channels come from 16 features (a 16-channel run
 # voted keypoints 10-30 px off and scored 0 % on val after 3000 steps)
-steps: 6000             # the two-view model's steps and batch, at 1.09x its step cost (fp32, 2 threads: 0.61 vs 0.56 s)
+steps: 3000             # the shipped model's (the other six: 6000); the two-view model's steps and batch, at 1.09x its step cost (fp32, 2 threads: 0.61 vs 0.56 s)
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
@@ -33,7 +33,7 @@ roi_depth_scale: [0.8, 1.25]
 val_every: 500
 ckpt_every: 100
 log_every: 10
-out_dir: runs/pvnet-wild-lmo-holepuncher
+out_dir: runs/pvnet-wild-lmo-holepuncher-3k
 seed: 0
 num_workers: 1
 augment: true
