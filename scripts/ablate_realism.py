@@ -75,15 +75,21 @@ def rows(realism_file: str = REALISM) -> dict[str, tuple[dict, dict]]:
     return out
 
 
-def _job(name: str, scene: dict, train: dict, args: argparse.Namespace) -> list[list[str]]:
-    """The commands of one row: render (unless plain), train, evaluate."""
+def _job(
+    name: str, scene: dict, train: dict, args: argparse.Namespace, write: bool = True
+) -> list[list[str]]:
+    """The commands of one row: render (unless plain), train, evaluate.
+
+    ``write`` writes the row's ``scene.yaml`` the render reads (``--dry-run`` writes nothing).
+    """
     run_dir, res_dir = Path(args.runs) / name, Path(args.results) / name
     data = Path(args.plain_data) if not scene else Path(args.data) / name
     cmds = []
     if scene:
-        res_dir.mkdir(parents=True, exist_ok=True)
         scene_file = res_dir / "scene.yaml"
-        atomic_write_text(scene_file, yaml.safe_dump(scene))
+        if write:
+            res_dir.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(scene_file, yaml.safe_dump(scene))
         cmds.append([sys.executable, "scripts/render_wild.py", "--out", str(data),
                      "--object", args.object, "--splits", "train", "train_occluded", "val",
                      "--scene-config", str(scene_file)])  # fmt: skip
@@ -130,7 +136,7 @@ def main(argv: list[str] | None = None) -> None:
     unknown = sorted(set(names) - set(all_rows))
     if unknown:
         raise SystemExit(f"--rows: unknown {unknown}; expected some of {list(all_rows)}")
-    jobs = {n: _job(n, *all_rows[n], args) for n in names}
+    jobs = {n: _job(n, *all_rows[n], args, write=not args.dry_run) for n in names}
     if args.dry_run:
         for n, cmds in jobs.items():
             print(f"# {n}")

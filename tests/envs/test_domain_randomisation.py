@@ -189,3 +189,18 @@ def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):
         assert cmds.index(loc) > cmds.index(train_cmd)
         assert loc[loc.index("--estimator") + 1] == str(tmp_path / "r" / name / "estimator.pt")
         assert loc[loc.index("--json") + 1].startswith(str(tmp_path / "res" / name))
+
+
+def test_realism_ablation_dry_run_prints_the_commands_and_writes_nothing(tmp_path, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ablr", REPO / "scripts" / "ablate_realism.py")
+    ablr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ablr)
+    out = tmp_path / "out"
+    ablr.main(["--rows", "texture", "sensor", "--dry-run", "--data", str(out / "d"),
+               "--runs", str(out / "r"), "--results", str(out / "res")])  # fmt: skip
+    printed = capsys.readouterr().out
+    assert "# texture" in printed and "# sensor" in printed
+    assert f"--scene-config {out / 'res' / 'texture' / 'scene.yaml'}" in printed
+    assert not out.exists()
