@@ -147,19 +147,26 @@ def test_the_realism_config_loads_and_unknown_fields_are_named(tmp_path):
         load_scene_config(bad)
 
 
+def _ablate_realism():
+    """scripts/ablate_realism.py as a module."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ablr", REPO / "scripts" / "ablate_realism.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):
     """Every row of scripts/ablate_realism.py renders with a valid SceneConfig and trains
     with a valid TrainConfig on its own renders (the plain rows on the plain data)."""
     import dataclasses
-    import importlib.util
     import json as _json
     import types
 
     from estimator.training import load_config
 
-    spec = importlib.util.spec_from_file_location("ablr", REPO / "scripts" / "ablate_realism.py")
-    ablr = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ablr)
+    ablr = _ablate_realism()
     rows = ablr.rows(str(REPO / "configs" / "scene_realism.yaml"))
     assert list(rows) == ["plain", "texture", "surfaces", "lights", "clutter", "sensor", "all"]
     cfg_path = str(REPO / "configs" / "estimator_fast_lmo_ape.yaml")
@@ -192,11 +199,7 @@ def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):
 
 
 def test_realism_ablation_dry_run_prints_the_commands_and_writes_nothing(tmp_path, capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("ablr", REPO / "scripts" / "ablate_realism.py")
-    ablr = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ablr)
+    ablr = _ablate_realism()
     out = tmp_path / "out"
     ablr.main(["--rows", "texture", "sensor", "--dry-run", "--data", str(out / "d"),
                "--runs", str(out / "r"), "--results", str(out / "res")])  # fmt: skip
