@@ -7,19 +7,16 @@ the tiny synthetic BOP split): checks the table's shape and the counts it report
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))
-sys.path.insert(0, str(REPO / "tests" / "estimator"))
+from tests.estimator.tiny_bop import make_tiny_bop, tiny_object
+from tests.scripts import load_script
 
-import bench  # noqa: E402
-from tiny_bop import make_tiny_bop, tiny_object  # noqa: E402
+bench = load_script("bench")
 
 COLUMNS = ["section", "item", "metric", "value", "unit", "note"]
 

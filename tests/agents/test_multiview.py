@@ -1,8 +1,6 @@
 """agents.multiview: pattern prefixes, the confidence-stop rule, rollouts, the script."""
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +14,7 @@ from agents.multiview import (
     stop_scores,
     views_table,
 )
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.scripts import load_script
 
 
 def _ep(seed, success, conf, reward, travel=(0.1, 0.1, 0.1)):
@@ -92,8 +89,7 @@ def test_pattern_moves_and_a_rollout_on_the_sequential_env():
 
 
 def test_script_runs_resumes_and_writes_its_table(tmp_path):
-    sys.path.insert(0, str(REPO / "scripts"))
-    import evaluate_multiview
+    evaluate_multiview = load_script("evaluate_multiview")
 
     out = tmp_path / "mv"
     argv = ["--estimator", "analytic", "--pattern", "left-10cm,right-10cm",

@@ -33,6 +33,7 @@ from agents.protocol import (
     summarise,
 )
 from agents.scorer import CandidateScorer, ScorerPolicy, fit_scorer, save_scorer
+from tests.scripts import load_script
 
 
 def _episode(seed, rewards: dict[str, float]) -> EpisodeScores:
@@ -322,11 +323,7 @@ def test_fit_scorer_rejects_bad_input():
 
 
 def test_protocol_script_writes_its_table_and_trade_off_figure(tmp_path):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("agent_protocol", "scripts/agent_protocol.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("agent_protocol")
     out = tmp_path / "protocol"
     script.main(["--estimator", "analytic", "--val-episodes", "2", "--test-episodes", "2",
                  "--out", str(out), "--n-boot", "50"])  # fmt: skip

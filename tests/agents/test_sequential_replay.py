@@ -17,6 +17,7 @@ from envs.objects import resolve_object
 from envs.scene import SceneConfig
 from envs.variants import TabletopSequentialEnv
 from estimator.model import EstimatorConfig, TwoViewEstimator
+from tests.scripts import load_script
 
 CANDIDATES = np.array([[0.1, 0.0, 0.0], [0.0, -0.1, 0.0], [-0.2, 0.0, 0.0]])
 
@@ -106,8 +107,6 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     """scripts/score_subsets.py writes a file agents.train replays for TabletopSequential-v0
     (settings and estimator checked); PPO trains and resumes on it."""
     import dataclasses
-    import sys
-    from pathlib import Path
 
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -115,8 +114,7 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     from agents.sequential_replay import load_subsets
     from agents.train import train
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
-    import score_subsets
+    score_subsets = load_script("score_subsets")
 
     est = tmp_path / "nview.pt"
     model.save(est)
@@ -151,8 +149,7 @@ def test_score_subsets_script_and_ppo_on_the_replayed_sequential_env(model, tmp_
     resumed = train(longer, tmp_path / "run", resume=True, vec_cls=DummyVecEnv, progress_bar=False)
     assert resumed.num_timesteps == 48
     # the protocol on validation and test episodes, the trained policy among its rows
-    import sequential_protocol
-
+    sequential_protocol = load_script("sequential_protocol")
     files = {}
     for split in ("val", "test"):
         files[split] = tmp_path / f"{split}.json"

@@ -21,6 +21,7 @@ from agents.train import (
     train,
 )
 from envs.variants import discrete_displacements
+from tests.scripts import load_script
 
 
 def test_shipped_config_loads():
@@ -39,11 +40,7 @@ def test_overrides_are_checked_like_the_file_and_the_script_takes_them(capsys):
         load_config("configs/ppo_sequential.yaml", overrides={"ent_coeff": 0.01})
     with pytest.raises(ValueError, match="n_steps"):
         load_config("configs/ppo_sequential.yaml", overrides={"n_steps": 0})
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
-    import train_agent
+    train_agent = load_script("train_agent")
 
     for bad in (["--set", "ent_coef"], ["--set", "n_stepz=3"]):
         with pytest.raises(SystemExit):

@@ -13,6 +13,7 @@ from envs.scene import SceneConfig, TabletopScene
 from envs.scene_config import load_scene_config
 from envs.scene_spec import WALL_DISTANCE_M, bop_distractors
 from envs.textures import TEXTURE_KINDS, random_texture
+from tests.scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -149,12 +150,7 @@ def test_the_realism_config_loads_and_unknown_fields_are_named(tmp_path):
 
 def _ablate_realism():
     """scripts/ablate_realism.py as a module."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("ablr", REPO / "scripts" / "ablate_realism.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("ablate_realism")
 
 
 def test_realism_ablation_rows_are_valid_scene_and_training_configs(tmp_path):

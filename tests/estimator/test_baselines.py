@@ -123,11 +123,7 @@ def test_late_fusion_fails_on_points_behind_camera_and_bad_solver():
 
 
 def _tiny_views():
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from tiny_bop import make_views, tiny_object
+    from tests.estimator.tiny_bop import make_views, tiny_object
 
     obj = tiny_object()
     return obj, make_views(obj, 2, seed=0)

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,17 +15,11 @@ from estimator.calibration import (
     fit_calibration,
     reliability_bins,
 )
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.scripts import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "calibrate_confidence", REPO / "scripts" / "calibrate_confidence.py"
-    )
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("calibrate_confidence")
 
 
 def _bernoulli(n, seed, power=1.0):

@@ -1,7 +1,5 @@
 import json
-import sys
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,9 +16,7 @@ from estimator.evaluation import (
     run_evaluation,
 )
 from estimator.model import EstimatorConfig, TwoViewEstimator
-
-sys.path.insert(0, str(Path(__file__).parent))
-from tiny_bop import OBJ_ID, make_tiny_bop, tiny_object  # noqa: E402
+from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop, tiny_object
 
 
 @pytest.fixture(scope="module")

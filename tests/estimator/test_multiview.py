@@ -1,8 +1,5 @@
 """N-view fusion (issue 18): the fused volume, the N-view model, its data and its warm start."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
@@ -12,10 +9,8 @@ from estimator.model import EstimatorConfig, ExtraQueries, TwoViewEstimator, inf
 from estimator.training import TrainConfig, train
 from estimator.training.checkpoints import init_from
 from estimator.types import View
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_model import EXTENTS, intrinsics, make_pairs, render_box, to_batch  # noqa: E402
-from tiny_bop import OBJ_ID, make_tiny_bop  # noqa: E402
+from tests.estimator.test_model import EXTENTS, intrinsics, make_pairs, render_box, to_batch
+from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop
 
 
 def _views(B=2, C=3, n=3, seed=0):

@@ -15,6 +15,7 @@ from estimator.evaluation.object_tables import (
     number,
     occlusion_curves,
 )
+from tests.scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -145,11 +146,7 @@ def test_paper_tables_script_writes_tables_and_figure(tmp_path):
 
 
 def test_reproduce_table1_plans_each_objects_commands_from_the_committed_configs(capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("reproduce", "scripts/reproduce_table1.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("reproduce_table1")
     for name, (_, suffix) in mod.OBJECTS.items():
         for kind in ("estimator", "pvnet"):
             cfg = Path(f"configs/{kind}_fast{suffix}.yaml")

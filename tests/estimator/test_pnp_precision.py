@@ -2,24 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
 from estimator.model import EstimatorConfig, TwoViewEstimator
 from tests.estimator.tiny_bop import make_tiny_bop, tiny_object
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.scripts import load_script
 
 
 def _script():
-    path = REPO / "scripts" / "pnp_precision.py"
-    spec = importlib.util.spec_from_file_location("pnp_precision", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("pnp_precision")
 
 
 def test_exact_keypoints_always_succeed_and_noise_costs(tmp_path, capsys, one_thread):

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,15 +10,11 @@ from scipy.spatial.transform import Rotation
 
 from estimator.bop.read import read_scene_meta
 from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.scripts import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("parts", REPO / "scripts" / "pose_error_parts.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("pose_error_parts")
 
 
 def test_error_parts_reads_the_ground_truth_and_splits_each_error(tmp_path, capsys):

@@ -16,9 +16,8 @@ from estimator.data import AugmentConfig
 from estimator.model import TwoViewEstimator
 from estimator.training import TrainConfig, load_config, lr_factor, train
 from estimator.training.checkpoints import atomic_torch_save, capture_rng_state, restore_rng_state
-
-sys.path.insert(0, str(Path(__file__).parent))
-from tiny_bop import OBJ_ID, make_tiny_bop  # noqa: E402
+from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop
+from tests.scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -237,12 +236,9 @@ def test_pvnet_objective_trains_the_feature_network_alone(tiny_root, tmp_path):
 
 def test_ablation_rows_are_valid_configs_that_differ_by_their_change():
     """Every row of scripts/ablate_training.py is the shipped config plus its change only."""
-    import importlib.util
     import json as _json
 
-    spec = importlib.util.spec_from_file_location("ablate", REPO / "scripts" / "ablate_training.py")
-    ablate = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ablate)
+    ablate = load_script("ablate_training")
     rows = ablate.rows(
         str(REPO / "configs" / "centre_error_mug_val.json"), ["w=geometric+registration"]
     )

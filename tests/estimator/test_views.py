@@ -1,7 +1,6 @@
 """Accuracy against the number of fused views: the view sets, the records, the script."""
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +9,8 @@ import torch
 
 from estimator.evaluation.views import accuracy_by_views, evaluate_view_sets, view_sets
 from estimator.model import EstimatorConfig, TwoViewEstimator
-
-sys.path.insert(0, str(Path(__file__).parent))
-from tiny_bop import OBJ_ID, make_tiny_bop, tiny_object  # noqa: E402
+from tests.estimator.tiny_bop import OBJ_ID, make_tiny_bop, tiny_object
+from tests.scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -67,8 +65,7 @@ def test_records_per_k_and_a_two_view_model_at_k1_only(root, models):
 
 
 def test_script_writes_results_a_table_and_a_figure(root, models, tmp_path):
-    sys.path.insert(0, str(REPO / "scripts"))
-    import evaluate_views
+    evaluate_views = load_script("evaluate_views")
 
     out = tmp_path / "out"
     argv = [

@@ -5,7 +5,6 @@ Each test name is cited by a row of docs/robustness.md.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -24,9 +23,9 @@ from estimator.analytic import center_from_mask
 from estimator.model import EstimatorConfig, TwoViewEstimator
 from estimator.objects import ObjectModel
 from estimator.training import TrainConfig, train
+from tests.scripts import load_script
 
 torch.set_num_threads(1)
-REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -179,11 +178,7 @@ def test_train_unwritable_out_dir_fails_before_training(tmp_path):
 
 
 def test_train_cli_bad_override(tmp_path):
-    sys.path.insert(0, str(REPO / "scripts"))
-    try:
-        import train_estimator
-    finally:
-        sys.path.pop(0)
+    train_estimator = load_script("train_estimator")
     (tmp_path / "c.yaml").write_text("steps: 2\n")
     with pytest.raises(SystemExit, match="override 'steps': expected key=value"):
         train_estimator.main(["--config", str(tmp_path / "c.yaml"), "steps"])

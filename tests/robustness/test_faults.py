@@ -14,12 +14,10 @@ import torch
 
 from estimator.io import ensure_writable_dir
 from estimator.training.checkpoints import atomic_torch_save
+from tests.scripts import load_script
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "scripts"))
-import fault_injection  # noqa: E402
-
-sys.path.pop(0)
+fault_injection = load_script("fault_injection")
 
 
 def test_integrity_check_detects_truncated_files(tmp_path):
