@@ -128,10 +128,11 @@ class EstimatorConfig:
     """Weight of PVNet's vector-field smooth-L1 inside the mask (both views)."""
     view_keypoint_symmetry: str = "as_rendered"
     """Which of a symmetric object's equivalent poses the vector-field targets follow:
-    "as_rendered" (the pose the renderer drew; every shipped model) or "canonical" (in each
-    view the equivalent pose whose rotation is nearest the camera's axes,
+    "as_rendered" (the pose the renderer drew; every shipped model but the glue's PVNet) or
+    "canonical" (in each view the equivalent pose whose rotation is nearest the camera's axes,
     ``losses.canonical_pose``, so views that look alike get one target instead of a blend of
-    symmetric twins; README, the eggbox's PVNet). No effect on an object without symmetries."""
+    symmetric twins; README, the eggbox's and the glue's PVNets). No effect on an object
+    without symmetries."""
     min_mask_pixels: int = 8
     """``found=False`` when the localised reference mask has fewer pixels with p > 0.5."""
 

@@ -259,7 +259,9 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
 
-        writer = SummaryWriter(str(out / "tb"), purge_step=step if resume else None)
+        # what was logged after last.pt is stale; what was logged at its step (the validation
+        # and the losses before it was written) is kept
+        writer = SummaryWriter(str(out / "tb"), purge_step=step + 1 if resume else None)
         atomic_write_text(out / "train_config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
         if cfg.progress:
             from tqdm import tqdm
@@ -308,6 +310,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
                     writer.add_scalar("val/mean_add", last_val.mean_add, step)
                     for k, v in last_val.losses.items():
                         writer.add_scalar(f"val/{k}", v, step)
+                    writer.flush()  # a run killed before the next flush keeps this point
                     if is_better(last_val.accuracy, last_val.mean_add, best, best_add):
                         best, best_step, best_add = last_val.accuracy, step, last_val.mean_add
                         atomic_torch_save(

@@ -123,6 +123,11 @@ def test_train_checkpoints_export_and_resume_checks(tiny_root, tmp_path):
         train(_tiny_cfg(tiny_root, out, estimator={"head_hidden": 4}), resume=True)
     again = train(cfg, resume=True)  # already finished: nothing to do, nothing lost
     assert (again.start_step, again.final_step) == (2, 2)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    curves = EventAccumulator(str(out / "tb"))
+    curves.Reload()  # the validation at last.pt's step outlives the resume's purge
+    assert [e.step for e in curves.Scalars("val/add_accuracy")] == [2]
 
 
 def _cli(cfg_path, out, *extra):
