@@ -24,6 +24,11 @@ Rows (``configs/scene_realism.yaml`` holds the scene settings of ``all``):
   clutter          the other LM-O objects among the distractors, up to 8
   sensor           white balance, tone curve, motion blur and JPEG in the augmentation
   all              every row above together
+
+``--checkpoint-row NAME=PATH`` adds a row scored from a trained estimator (nothing rendered or
+trained), e.g. ``shipped=checkpoints/estimator-lmo-ape.pt``: the plain recipe trained once
+more, so that its difference to ``plain`` shows how far two runs of one recipe differ (the
+intervals resample pairs, not training runs).
 """
 
 from __future__ import annotations
@@ -76,13 +81,22 @@ def rows(realism_file: str = REALISM) -> dict[str, tuple[dict, dict]]:
 
 
 def _job(
-    name: str, scene: dict, train: dict, args: argparse.Namespace, write: bool = True
+    name: str,
+    scene: dict,
+    train: dict,
+    args: argparse.Namespace,
+    write: bool = True,
+    checkpoint: str | None = None,
 ) -> list[list[str]]:
     """The commands of one row: render (unless plain), train, evaluate.
 
-    ``write`` writes the row's ``scene.yaml`` the render reads (``--dry-run`` writes nothing).
+    ``write`` writes the row's ``scene.yaml`` the render reads (``--dry-run`` writes nothing);
+    ``checkpoint``: the row's trained estimator, only evaluated (``scene`` and ``train`` unused).
     """
     run_dir, res_dir = Path(args.runs) / name, Path(args.results) / name
+    model = checkpoint or str(run_dir / "estimator.pt")
+    if checkpoint:
+        scene, train = {}, {}
     data = Path(args.plain_data) if not scene else Path(args.data) / name
     cmds = []
     if scene:
@@ -93,7 +107,7 @@ def _job(
         cmds.append([sys.executable, "scripts/render_wild.py", "--out", str(data),
                      "--object", args.object, "--splits", "train", "train_occluded", "val",
                      "--scene-config", str(scene_file)])  # fmt: skip
-    train_cmd = train_command(
+    train_cmd = None if checkpoint else train_command(
         args.config, run_dir, train,
         {"data": [str(data / "train"), str(data / "train_occluded")],
          "val_data": [str(data / "val")], "steps": args.steps, "out_dir": str(run_dir),
@@ -104,12 +118,12 @@ def _job(
     if not (res_dir / "results.json").exists():
         held_out = [str(Path(args.plain_data) / s) for s in ("test", "test_occluded")]
         cmds.append([sys.executable, "scripts/evaluate_estimator.py",
-                     "--checkpoint", str(run_dir / "estimator.pt"), "--data", args.real,
+                     "--checkpoint", model, "--data", args.real,
                      *held_out, "--out", str(res_dir), "--methods", "ours_coarse", "ours",
                      "--hard-cases", "0", "--no-progress-bar"])  # fmt: skip
     if not (res_dir / LOCALISATION_FILE).exists():
         cmds.append([sys.executable, "scripts/evaluate_real_dev.py",
-                     "--estimator", str(run_dir / "estimator.pt"), "--object", args.object,
+                     "--estimator", model, "--object", args.object,
                      "--scene", str(Path(args.real) / "000002"),
                      "--json", str(res_dir / LOCALISATION_FILE)])  # fmt: skip
     return cmds
@@ -130,13 +144,29 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the commands only")
     p.add_argument("--table-only", action="store_true", help="only print the table")
     p.add_argument("--n-boot", type=int, default=2000)
+    p.add_argument(
+        "--checkpoint-row", action="append", default=[], metavar="NAME=PATH",
+        help="a row scored from a trained estimator (nothing rendered or trained)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     all_rows = rows()
     names = args.rows or list(all_rows)
     unknown = sorted(set(names) - set(all_rows))
     if unknown:
         raise SystemExit(f"--rows: unknown {unknown}; expected some of {list(all_rows)}")
+    checkpoints = {}
+    for item in args.checkpoint_row:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise SystemExit(f"--checkpoint-row: expected NAME=PATH, got {item!r}")
+        if name in all_rows or name in checkpoints:
+            raise SystemExit(f"--checkpoint-row: {name!r} is already a row")
+        if not Path(path).is_file():
+            raise SystemExit(f"--checkpoint-row: {path} is not a file")
+        checkpoints[name] = path
     jobs = {n: _job(n, *all_rows[n], args, write=not args.dry_run) for n in names}
+    jobs.update({n: _job(n, {}, {}, args, checkpoint=c) for n, c in checkpoints.items()})
+    names = [*names, *checkpoints]
     if args.dry_run:
         for n, cmds in jobs.items():
             print(f"# {n}")

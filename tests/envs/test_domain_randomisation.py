@@ -203,3 +203,23 @@ def test_realism_ablation_dry_run_prints_the_commands_and_writes_nothing(tmp_pat
     assert "# texture" in printed and "# sensor" in printed
     assert f"--scene-config {out / 'res' / 'texture' / 'scene.yaml'}" in printed
     assert not out.exists()
+
+
+def test_realism_ablation_checkpoint_row_is_only_evaluated(tmp_path, capsys):
+    """--checkpoint-row NAME=PATH scores a trained estimator beside the rows: no render, no
+    training, the given file in both evaluations; a malformed or clashing row is refused."""
+    ablr = _ablate_realism()
+    ckpt = tmp_path / "shipped.pt"
+    ckpt.write_bytes(b"")
+    out = tmp_path / "out"
+    base = ["--rows", "plain", "--dry-run", "--runs", str(out / "r"), "--results", str(out / "res")]
+    ablr.main([*base, "--checkpoint-row", f"shipped={ckpt}"])
+    printed = capsys.readouterr().out
+    block = printed[printed.index("# shipped") :]
+    assert "render_wild.py" not in block and "train_estimator.py" not in block
+    assert f"--checkpoint {ckpt}" in block and f"--estimator {ckpt}" in block
+    assert f"--json {out / 'res' / 'shipped'}" in block
+    for bad, match in (("shipped", "NAME=PATH"), (f"plain={ckpt}", "already a row"),
+                       (f"x={tmp_path / 'missing.pt'}", "not a file")):  # fmt: skip
+        with pytest.raises(SystemExit, match=match):
+            ablr.main([*base, "--checkpoint-row", bad])
