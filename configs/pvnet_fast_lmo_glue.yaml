@@ -1,4 +1,4 @@
-# PVNet as its own model for the LM-O glue mesh (issue 16's eight objects; shipped as checkpoints/pvnet-lmo-glue.pt, steps=3000 as the glue estimator's, 4344 s fp32): the same feature network, data, RoI crops,
+# PVNet as its own model for the LM-O glue mesh (issue 16's eight objects; shipped as checkpoints/pvnet-lmo-glue.pt, 3000 steps as the glue estimator's, 3402 s fp32; the vector-field targets as rendered, which beat the canonical twin on the held-out renders, README): the same feature network, data, RoI crops,
 # augmentation, schedule and loop as the two-view estimator, trained on PVNet's loss only
 # (segmentation BCE + vector-field smooth-L1 on both crops, and the localisation's BCE);
 # validated by voting + EPnP on the reference crops. The monocular and late-fusion baselines
@@ -16,7 +16,7 @@ preset: fast
 # the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); prior_depth = the training pairs'
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
-estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32, view_keypoint_symmetry: canonical}
+estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32}   # as rendered: beat `view_keypoint_symmetry: canonical` on the held-out renders (README)
 # the feature net alone (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the
 # decoder's last layers: with the fast preset's 16 the 18 vector-field channels come from 16
 # features (a 16-channel run voted keypoints 10-30 px off and scored 0 % on val after 3000 steps).
@@ -37,7 +37,7 @@ roi_depth_scale: [0.8, 1.25]
 val_every: 500
 ckpt_every: 100
 log_every: 10
-out_dir: runs/pvnet-wild-lmo-glue-3k
+out_dir: runs/pvnet-wild-lmo-glue-3k-as-rendered
 seed: 0
 num_workers: 1
 augment: true
