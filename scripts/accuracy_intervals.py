@@ -22,6 +22,7 @@ import argparse
 
 from estimator.evaluation.compare import load_per_pair
 from estimator.evaluation.object_tables import accuracy_table
+from estimator.evaluation.results import depth_bin
 
 
 def main() -> None:
@@ -36,12 +37,11 @@ def main() -> None:
         edges = args.by_depth
         if any("depth_m" not in r for r in rows):
             raise SystemExit("--by-depth: results.json has no depth_m (re-run the evaluation)")
-        binned = []
-        for r in rows:
-            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-                if lo <= r["depth_m"] < hi:
-                    binned.append({**r, "split": f"{r['split']} {lo:.2f}-{hi:.2f} m"})
-        rows = binned
+        try:
+            labels = [depth_bin(r["split"], float(r["depth_m"]), edges) for r in rows]
+        except ValueError as e:
+            raise SystemExit(f"--by-depth: {e}") from None
+        rows = [{**r, "split": s} for r, s in zip(rows, labels, strict=True) if s is not None]
     try:
         table = accuracy_table(rows, tuple(args.diff) if args.diff else None)
     except ValueError as e:

@@ -16,6 +16,9 @@ successes, the near misses (1-1.5x and 1.5-2x the threshold) and the rest. A fin
 only helps where the fine level's quantisation is what fails a pair, so the near misses bound
 what it can win (issue 15: the fine cell against the paper's 0.5 cm); the fine cell of each
 checkpoint is printed in units of the threshold.
+
+``--by-depth 0.3 0.7 1.0 1.3`` splits every row by the object's true depth in the reference
+view (metres), as ``accuracy_intervals.py --by-depth`` does; pairs outside the bins are left out.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import numpy as np
 from envs.objects import resolve_object
 from estimator.bop.read import read_scene_meta
 from estimator.evaluation.intervals import bootstrap_mean
+from estimator.evaluation.results import depth_bin
 from estimator.metrics import depth_lateral_error, rotation_error_deg
 from estimator.model.config import EstimatorConfig
 
@@ -66,8 +70,20 @@ def _objects(results: dict) -> dict[int, str]:
     return out
 
 
-def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
-    """One row per (object, split, method) of the results files' found pairs."""
+def _label(r: dict, depth_edges: list[float] | None) -> str | None:
+    """The row's split label: the split, or the split and its depth bin (None: no bin)."""
+    if depth_edges is None:
+        return r["split"]
+    return depth_bin(r["split"], float(r.get("depth_m", float("nan"))), depth_edges)
+
+
+def error_parts(
+    paths: list[str], n_boot: int = 2000, depth_edges: list[float] | None = None
+) -> list[dict]:
+    """One row per (object, split, method) of the results files' found pairs.
+
+    ``depth_edges`` (metres) splits each split by the object's true depth (``depth_bin``).
+    """
     gt_cache: dict[tuple, dict[int, np.ndarray]] = {}
     acc: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for path in paths:
@@ -75,6 +91,9 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
         dirs, objects = _split_dirs(res), _objects(res)
         for r in res["per_pair"]:
             if not r.get("found") or r.get("T_ref_obj") is None:
+                continue
+            label = _label(r, depth_edges)
+            if label is None:
                 continue
             obj_id, split = int(r["obj_id"]), r["split"]
             if split not in dirs:
@@ -87,7 +106,7 @@ def error_parts(paths: list[str], n_boot: int = 2000) -> list[dict]:
             T_gt = gt_cache[key][int(r["im_id"])]
             T_est = np.asarray(r["T_ref_obj"], np.float64)
             dz, dxy = depth_lateral_error(T_est, T_gt)
-            a = acc[(r.get("obj_name", str(obj_id)), split, r["method"])]
+            a = acc[(r.get("obj_name", str(obj_id)), label, r["method"])]
             a["dz"].append(dz)
             a["dxy"].append(dxy)
             a["rot"].append(rotation_error_deg(T_est, T_gt))
@@ -109,12 +128,14 @@ NEAR_MISS_EDGES = (1.0, 1.5, 2.0)
 """ADD(-S) bin edges, in units of the threshold 0.1 d."""
 
 
-def near_misses(paths: list[str], n_boot: int = 2000) -> list[dict]:
+def near_misses(
+    paths: list[str], n_boot: int = 2000, depth_edges: list[float] | None = None
+) -> list[dict]:
     """One row per (object, split, method): every pair binned by ADD(-S) / (0.1 d).
 
-    A pair that was not found counts in the last bin. Returns the share of each bin (the
-    near-miss bins with 95 % bootstrap intervals over scenes) and the checkpoint's fine cell
-    over the threshold.
+    A pair that was not found counts in the last bin; ``depth_edges`` as in
+    :func:`error_parts`. Returns the share of each bin (the near-miss bins with 95 % bootstrap
+    intervals over scenes) and the checkpoint's fine cell over the threshold.
     """
     acc: dict[tuple, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     cells: dict[str, float] = {}
@@ -129,10 +150,13 @@ def near_misses(paths: list[str], n_boot: int = 2000) -> list[dict]:
                 _, cell = EstimatorConfig.from_dict(cfg).fine_grid(d)
                 cells[str(ck["object"])] = cell / (0.1 * d)
         for r in res["per_pair"]:
+            label = _label(r, depth_edges)
+            if label is None:
+                continue
             split = r["split"]
             d = _diameter(dirs[split], int(r["obj_id"]), objects.get(int(r["obj_id"])))
             ratio = float(r["add"]) / (0.1 * d) if r.get("found") else float("inf")
-            a = acc[(r.get("obj_name", str(r["obj_id"])), split, r["method"])]
+            a = acc[(r.get("obj_name", str(r["obj_id"])), label, r["method"])]
             a["ratio"].append(ratio)
             a["scene"].append(str(r.get("group") or r["scene_id"]))  # PairResult.group
     rows = []
@@ -154,14 +178,21 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("results", nargs="+", help="results.json of scripts/evaluate_estimator.py")
     p.add_argument("--n-boot", type=int, default=2000)
+    p.add_argument("--by-depth", type=float, nargs="+", default=None, help="depth bin edges, m")
     args = p.parse_args(argv)
     for path in args.results:
         if not Path(path).is_file():
             p.error(f"results: no file {path}")
+    edges = args.by_depth
+    try:
+        parts = error_parts(args.results, args.n_boot, edges)
+        misses = near_misses(args.results, args.n_boot, edges)
+    except ValueError as e:
+        p.error(f"--by-depth: {e}")
     print("| object | split | method | found | median depth error | median image-plane error "
           "| median rotation error | depth error alone > 0.1 d (%) |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")
-    for r in error_parts(args.results, args.n_boot):
+    for r in parts:
         print(f"| {r['object']} | {r['split']} | {r['method']} | {r['found']} | "
               f"{r['median_dz_cm']:.2f} cm | {r['median_dxy_cm']:.2f} cm | "
               f"{r['median_rot_deg']:.1f} deg | {r['depth_alone_fails'].format()} |")  # fmt: skip
@@ -169,7 +200,7 @@ def main(argv: list[str] | None = None) -> None:
     print("| object | split | method | pairs | success (%) | 1-1.5x threshold (%) "
           "| 1.5-2x (%) | > 2x or not found (%) | fine cell / threshold |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|")
-    for r in near_misses(args.results, args.n_boot):
+    for r in misses:
         print(f"| {r['object']} | {r['split']} | {r['method']} | {r['pairs']} | "
               f"{100 * r['success']:.1f} | {r['near_1_15'].format()} | {r['near_15_2'].format()} | "
               f"{100 * r['worse']:.1f} | {r['fine_cell_over_threshold']:.2f} |")  # fmt: skip

@@ -11,7 +11,7 @@ import numpy as np
 
 from estimator import bop
 
-__all__ = ["PairResult", "bop_method_name", "jsonable", "write_bop_results"]
+__all__ = ["PairResult", "bop_method_name", "depth_bin", "jsonable", "write_bop_results"]
 
 
 class PairResult(NamedTuple):
@@ -64,6 +64,28 @@ class PairResult(NamedTuple):
     T_ref_obj: list
     depth_m: float = float("nan")
     group: str = ""
+
+
+def depth_bin(split: str, depth_m: float, edges: Sequence[float]) -> str | None:
+    """A split's label for one depth bin: ``"test 0.70-1.00 m"``, None outside every bin.
+
+    Args:
+        split: the pair's split name.
+        depth_m: the object's true depth in the reference camera, metres.
+        edges: increasing bin edges, metres (bins ``[lo, hi)``).
+
+    Raises:
+        ValueError: fewer than two edges, edges not increasing, or a NaN depth (a results
+            file written before depths were recorded).
+    """
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges[:-1], edges[1:], strict=True)):
+        raise ValueError(f"edges: expected >= 2 increasing depths in metres, got {list(edges)}")
+    if not math.isfinite(depth_m):
+        raise ValueError(f"depth_m: expected a finite depth, got {depth_m} (re-run the evaluation)")
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        if lo <= depth_m < hi:
+            return f"{split} {lo:.2f}-{hi:.2f} m"
+    return None
 
 
 def bop_method_name(method: str) -> str:

@@ -91,3 +91,51 @@ def test_real_frames_without_a_render_record_group_by_the_pairs_own_groups(tmp_p
     assert row["depth_alone_fails"].value == pytest.approx(0.25)
     assert row["depth_alone_fails"].groups == 2  # two groups, not one scene
     assert row["depth_alone_fails"].high > row["depth_alone_fails"].low
+
+
+def test_by_depth_splits_every_row_by_the_true_depth_and_drops_pairs_outside(tmp_path, capsys):
+    root = make_tiny_bop(tmp_path / "tiny", n_train=0, n_test=1, n_views=4)
+    metas = read_scene_meta(root / "test" / "000000", OBJ_ID)
+    d = float(
+        json.loads((root / "models" / "models_info.json").read_text())[str(OBJ_ID)]["diameter"]
+    )
+    depths = (0.4, 0.5, 0.9, 2.0)  # two near, one far, one outside the bins
+    rows = [
+        {"method": "m", "obj_id": OBJ_ID, "obj_name": "tinybox", "split": "test",
+         "scene_id": 0, "im_id": m.im_id, "found": True, "depth_m": depths[i],
+         "add": (0.0 if i < 2 else 1.0) * d / 1000.0, "T_ref_obj": m.T_cam_obj.tolist()}
+        for i, m in enumerate(metas)
+    ]  # fmt: skip
+    res = tmp_path / "results.json"
+    res.write_text(json.dumps({"data": [str(root / "test")], "per_pair": rows}))
+    mod = _script()
+    parts = mod.error_parts([str(res)], n_boot=50, depth_edges=[0.3, 0.7, 1.3])
+    assert [(r["split"], r["found"]) for r in parts] == [
+        ("test 0.30-0.70 m", 2),
+        ("test 0.70-1.30 m", 1),
+    ]
+    near = mod.near_misses([str(res)], n_boot=50, depth_edges=[0.3, 0.7, 1.3])
+    assert [(r["split"], r["success"]) for r in near] == [
+        ("test 0.30-0.70 m", 1.0),
+        ("test 0.70-1.30 m", 0.0),
+    ]
+    mod.main([str(res), "--n-boot", "50", "--by-depth", "0.3", "0.7", "1.3"])
+    assert "| tinybox | test 0.70-1.30 m | m | 1 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):  # edges must increase
+        mod.main([str(res), "--by-depth", "0.7", "0.3"])
+    del rows[0]["depth_m"]  # a file written before depths were recorded: a clear error
+    res.write_text(json.dumps({"data": [str(root / "test")], "per_pair": rows}))
+    with pytest.raises(SystemExit):
+        mod.main([str(res), "--by-depth", "0.3", "0.7"])
+
+
+def test_depth_bin_labels_and_rejects_bad_edges_and_missing_depths():
+    from estimator.evaluation.results import depth_bin
+
+    assert depth_bin("test", 0.69, [0.3, 0.7, 1.0]) == "test 0.30-0.70 m"
+    assert depth_bin("test", 0.7, [0.3, 0.7, 1.0]) == "test 0.70-1.00 m"  # [lo, hi)
+    assert depth_bin("test", 1.0, [0.3, 0.7, 1.0]) is None
+    with pytest.raises(ValueError, match="edges"):
+        depth_bin("test", 0.5, [0.3])
+    with pytest.raises(ValueError, match="depth_m"):
+        depth_bin("test", float("nan"), [0.3, 0.7])
