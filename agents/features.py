@@ -4,11 +4,12 @@ SB3's ``CombinedExtractor`` puts a NatureCNN on each 64x64 crop (``ref`` and ``q
 reset of a one-step episode they are the same view) and concatenates the 17-d ``state``. On
 the 1200 replayed training episodes (``agents.replay``) PPO's value head with it explains 0.89
 of the training rewards' variance (the image features identify the episodes) while its
-held-out reward stays at the best single move's (README, issue 17). ``CentreFeatures`` keeps
-what generalises: the estimated object centre's depth and image position (``state``'s last 3
-entries, the reference camera frame), scaled to about [-1, 1] (``centre_mean``,
-``centre_scale``: unscaled, PPO's policy learned no dependence on them), and optionally a
-small, strided CNN on a downsampled ``ref`` crop with few outputs (where the occluders are).
+held-out reward stays at the best single move's (docs/results/agent.md, issue 17).
+``CentreFeatures`` keeps what generalises: the estimated object centre's depth and image
+position (``state``'s last 3 entries, the reference camera frame), scaled to about [-1, 1]
+(``centre_mean``, ``centre_scale``: unscaled, PPO's policy learned no dependence on them), and
+optionally a small, strided CNN on a downsampled ``ref`` crop with few outputs (where the
+occluders are).
 
 Use it with ``policy_kwargs: {features_extractor_class: agents.features.CentreFeatures,
 features_extractor_kwargs: {image_features: 0, centre_mean: [...], centre_scale: [...]}}``
@@ -42,7 +43,7 @@ class CentreFeatures(BaseFeaturesExtractor):
             normalisation VecNormalize would do, fixed: e.g. the middle of the env's ranges).
         centre_scale: (3,) and the result divided by this, so each input spans about [-1, 1]
             (with the defaults the raw values go in: z in metres varies by ~0.1 of the tanh
-            layer's range and PPO's policy learned no dependence on it, README).
+            layer's range and PPO's policy learned no dependence on it, docs/results/agent.md).
     """
 
     def __init__(

@@ -18,10 +18,10 @@ StereoPose/TabletopDiscrete-v0:
   policy: MultiInputPolicy
   policy_kwargs:
     # the estimated centre only (depth, image position): a NatureCNN on the crops learns the
-    # 1200 training episodes, not scenes (agents.features, README)
+    # 1200 training episodes, not scenes (agents.features, docs/results/agent.md)
     features_extractor_class: agents.features.CentreFeatures
     # (z, u, v) scaled to about [-1, 1] from configs/agent_occluded.yaml's ranges (depth
-    # 0.3-1.3 m; the central 80 % of the image); raw, PPO's policy ignored them (README)
+    # 0.3-1.3 m; the central 80 % of the image); raw, PPO's policy ignored them (docs/results/agent.md)
     features_extractor_kwargs: {image_features: 0, centre_mean: [0.8, 0.0, 0.0], centre_scale: [0.5, 0.45, 0.35]}
   learning_rate: 1.0e-4
   buffer_size: 50000            # ~2.5 GB at two 64x64x3 crops per obs and next obs

@@ -19,10 +19,10 @@ StereoPose/TabletopDiscrete-v0:
   policy_kwargs:
     # the estimated centre only (depth, image position; agents.features): with SB3's NatureCNN
     # on the crops the value head fits the training episodes (explained variance 0.89) and the
-    # held-out reward stays at the best single move's; with 8 crop features the same (README)
+    # held-out reward stays at the best single move's; with 8 crop features the same (docs/results/agent.md)
     features_extractor_class: agents.features.CentreFeatures
     # (z, u, v) scaled to about [-1, 1] from configs/agent_occluded.yaml's ranges (depth
-    # 0.3-1.3 m; the central 80 % of the image); raw, PPO's policy ignored them (README)
+    # 0.3-1.3 m; the central 80 % of the image); raw, PPO's policy ignored them (docs/results/agent.md)
     features_extractor_kwargs: {image_features: 0, centre_mean: [0.8, 0.0, 0.0], centre_scale: [0.5, 0.45, 0.35]}
   learning_rate: lin_3e-4
   n_steps: 128                  # per env: rollouts of 1024 one-step episodes

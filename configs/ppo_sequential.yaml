@@ -6,7 +6,7 @@
 #       --estimator checkpoints/estimator-nview-mug.pt \
 #       --candidates up-left-30cm up-right-30cm left-30cm right-20cm up-20cm up-right-10cm \
 #       --max-views 3 --split train --episodes 1500 --out results/subsets/mug-train.json
-# Train (README: 9 runs, ent_coef 0.003 / 0.01 / 0.03 x seed 0-2, 90 s each; the validation
+# Train (docs/results/n-views.md: 9 runs, ent_coef 0.003 / 0.01 / 0.03 x seed 0-2, 90 s each; the validation
 # episodes chose ent_coef 0.03, seed 2):
 #   python scripts/train_agent.py --config configs/ppo_sequential.yaml --set ent_coef=0.03 --seed 2 \
 #       --run-dir runs/ppo-sequential/ent0.03-s2 --no-progress-bar

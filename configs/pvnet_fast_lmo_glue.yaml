@@ -16,7 +16,7 @@ preset: fast
 # the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); prior_depth = the training pairs'
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
-estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32}   # as rendered: beat `view_keypoint_symmetry: canonical` on the held-out renders (README)
+estimator: {objective: pvnet, full_channels: 32, quarter_channels: 32}   # as rendered: beat `view_keypoint_symmetry: canonical` on the held-out renders (docs/results/real-frames.md)
 # the feature net alone (PVNet's own loss, no 3D heads) with PVNet's 32 channels in the
 # decoder's last layers: with the fast preset's 16 the 18 vector-field channels come from 16
 # features (a 16-channel run voted keypoints 10-30 px off and scored 0 % on val after 3000 steps).

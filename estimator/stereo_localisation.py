@@ -67,7 +67,7 @@ PIXEL_SIZE = (160, 120)
 
 @dataclass(frozen=True)
 class StereoSpec:
-    """How the views' components are matched (set a priori, not fitted; see the README).
+    """How the components are matched (set a priori, not fitted: docs/results/real-frames.md).
 
     Attributes:
         sigma_px: reprojection error scale, pixels at ``PIXEL_SIZE`` (a mask centroid's

@@ -1,4 +1,4 @@
-"""README's commands and examples run, so they cannot rot."""
+"""README's commands and examples run, so they cannot rot (and those of ``docs/results/``)."""
 
 from __future__ import annotations
 
@@ -12,10 +12,27 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
+RESULTS = sorted((REPO / "docs" / "results").glob("*.md"))
+"""The results pages README's "At a glance" links to."""
 
 
-def _python_blocks() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", README, flags=re.S)
+def _python_blocks(text: str = README) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", text, flags=re.S)
+
+
+def _local_links(text: str) -> list[str]:
+    """Markdown link targets that are paths in the repository (no URLs, no bare anchors)."""
+    targets = re.findall(r"\]\(([^)\s]+)\)", text)
+    return [t.split("#")[0] for t in targets if not t.startswith(("http", "#"))]
+
+
+def test_readme_and_results_pages_link_to_files_that_exist():
+    assert RESULTS, "docs/results/ is empty"
+    for page, text in [(REPO / "README.md", README)] + [(p, p.read_text()) for p in RESULTS]:
+        for target in _local_links(text):
+            assert (page.parent / target).exists(), f"{page.name}: broken link {target}"
+    for page in RESULTS:
+        assert f"docs/results/{page.name}" in README, f"README does not link {page.name}"
 
 
 def test_readme_has_exactly_the_two_setup_commands_and_ci_runs_the_test_one():
@@ -31,8 +48,8 @@ def test_readme_has_exactly_the_two_setup_commands_and_ci_runs_the_test_one():
 
 
 def test_readme_examples_run(tmp_path):
-    blocks = _python_blocks()
-    assert len(blocks) >= 4
+    blocks = _python_blocks() + [b for p in RESULTS for b in _python_blocks(p.read_text())]
+    assert len(_python_blocks()) >= 4
     if not (REPO / "checkpoints" / "estimator-mug.pt").is_file():
         pytest.skip("shipped checkpoints missing")
     work = tmp_path / "work"

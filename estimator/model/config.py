@@ -115,7 +115,7 @@ class EstimatorConfig:
     """KL heatmap loss: "target_first" ``D_KL(Q^k || Q^v)`` or "paper" ``D_KL(Q^v || Q^k)``
     (``keypoints.kl_loss``). The shipped models use "target_first": in issue 19's ablation
     the paper's direction did not train (1 % against 36 % ADD(-S) < 0.1 d at 2500 steps,
-    also with ``beta3`` rescaled to 0.02; README)."""
+    also with ``beta3`` rescaled to 0.02; docs/results/training-ablation.md)."""
     kl_keypoint_reduction: str = "mean"
     """The KL over the N keypoints: "mean" (the shipped models) or "sum" (the paper)."""
     alpha: float = 0.1
@@ -131,8 +131,8 @@ class EstimatorConfig:
     "as_rendered" (the pose the renderer drew; every shipped model but the glue's PVNet) or
     "canonical" (in each view the equivalent pose whose rotation is nearest the camera's axes,
     ``losses.canonical_pose``, so views that look alike get one target instead of a blend of
-    symmetric twins; README, the eggbox's and the glue's PVNets). No effect on an object
-    without symmetries."""
+    symmetric twins; docs/results/real-frames.md, the eggbox's and the glue's PVNets). No
+    effect on an object without symmetries."""
     min_mask_pixels: int = 8
     """``found=False`` when the localised reference mask has fewer pixels with p > 0.5."""
 
