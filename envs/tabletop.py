@@ -78,6 +78,10 @@ localisation         None                           which views pick a network's
                                                     component: "reference" or "two-view"
                                                     (``estimator.stereo_localisation``); None
                                                     keeps the estimator's own ("reference")
+depth_hypotheses     None                           factors of a network's initial depth to
+                                                    estimate at, the most confident kept
+                                                    (``estimator.depth_hypotheses``, e.g.
+                                                    (0.8, 1.0, 1.25)); None keeps its own
 scene_reuse          1                              episodes per scene randomisation (a reset
                                                     with a seed always re-randomises)
 render_mode          "rgb_array"                    only "rgb_array"
@@ -124,7 +128,7 @@ estimate (see ``envs.variants``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -204,6 +208,7 @@ class TabletopEnv(gym.Env):
         analytic_config: AnalyticConfig | None = None,
         precision: str | None = None,
         localisation: str | None = None,
+        depth_hypotheses: Sequence[float] | None = None,
         scene_reuse: int = 1,
         object_units: str = "m",
         render_mode: str | None = "rgb_array",
@@ -278,6 +283,7 @@ class TabletopEnv(gym.Env):
             analytic_config=analytic_config,
             precision=precision,
             localisation=localisation,
+            depth_hypotheses=depth_hypotheses,
         )
         self.estimator_kind = self.estimator.kind
         self.prior_depth = float(self.estimator.prior_depth)

@@ -17,6 +17,7 @@ Heavy imports (torch, the network) happen only when a checkpoint is loaded.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,7 @@ def load_estimator(
     map_location: str = "cpu",
     precision: str | None = None,
     localisation: str | None = None,
+    depth_hypotheses: Sequence[float] | None = None,
 ) -> PoseEstimator:
     """Load or build an estimator from a spec (see the module docstring).
 
@@ -70,6 +72,9 @@ def load_estimator(
         localisation: ``"reference"`` or ``"two-view"``: which views pick the object's mask
             component (``TwoViewEstimator.set_localisation``); None keeps the estimator's own
             (``"reference"`` for a loaded checkpoint). The surrogate ignores it.
+        depth_hypotheses: factors of the initial centre's depth to estimate at, the most
+            confident kept (``TwoViewEstimator.set_depth_hypotheses``, e.g. ``(0.8, 1.0,
+            1.25)``); None keeps the estimator's own (``(1.0,)``). The surrogate ignores it.
 
     Returns:
         The estimator, in eval mode for a network.
@@ -85,6 +90,10 @@ def load_estimator(
         from estimator.stereo_localisation import check_localisation
 
         check_localisation(localisation)  # a clear error for a bad value, whatever the estimator
+    if depth_hypotheses is not None:
+        from estimator.depth_hypotheses import check_depth_hypotheses
+
+        depth_hypotheses = check_depth_hypotheses(depth_hypotheses)
     if isinstance(spec, str) and spec == ANALYTIC:
         if object_model is None:
             raise ValueError("object_model: the analytic surrogate needs the target object")
@@ -114,6 +123,10 @@ def load_estimator(
         set_localisation = getattr(est, "set_localisation", None)  # networks only
         if set_localisation is not None:
             set_localisation(localisation)
+    if depth_hypotheses is not None:
+        set_depth_hypotheses = getattr(est, "set_depth_hypotheses", None)  # networks only
+        if set_depth_hypotheses is not None:
+            set_depth_hypotheses(depth_hypotheses)
     return est
 
 

@@ -51,20 +51,33 @@ def main(argv: list[str] | None = None) -> int:
         help="which views pick the object's mask component (two-view: the one the query agrees "
         "with; ours and late fusion)",
     )
+    p.add_argument(
+        "--depth-hypotheses",
+        type=float,
+        nargs="+",
+        default=[1.0],
+        metavar="FACTOR",
+        help="ours estimates at each factor of the initial centre's depth and keeps the most "
+        "confident (e.g. 0.8 1.0 1.25; estimator.depth_hypotheses)",
+    )
     a = p.parse_args(argv)
     import torch
 
     torch.set_num_threads(a.threads)
-    cfg = EvalConfig(
-        methods=tuple(a.methods),
-        max_pairs=a.max_pairs,
-        seed=a.seed,
-        num_hard_cases=a.hard_cases,
-        skip_bad=a.skip_bad,
-        progress=not a.no_progress_bar,
-        precision=a.precision,
-        localisation=a.localisation,
-    )
+    try:
+        cfg = EvalConfig(
+            methods=tuple(a.methods),
+            max_pairs=a.max_pairs,
+            seed=a.seed,
+            num_hard_cases=a.hard_cases,
+            skip_bad=a.skip_bad,
+            progress=not a.no_progress_bar,
+            precision=a.precision,
+            localisation=a.localisation,
+            depth_hypotheses=tuple(a.depth_hypotheses),
+        )
+    except ValueError as e:  # e.g. a depth factor out of range
+        p.error(str(e))
     run_evaluation(a.checkpoint, a.data, a.out, cfg, pvnet_checkpoints=a.pvnet)
     return 0
 

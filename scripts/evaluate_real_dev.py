@@ -40,6 +40,14 @@ def main(argv: list[str] | None = None) -> None:
         choices=LOCALISATIONS,
         help="which views pick the mask component (two-view: the one the query agrees with)",
     )
+    p.add_argument(
+        "--depth-hypotheses",
+        type=float,
+        nargs="+",
+        default=[1.0],
+        metavar="FACTOR",
+        help="estimate at each factor of the initial centre's depth, keep the most confident",
+    )
     p.add_argument("--json", default=None, help="also write the per-pair results here")
     p.add_argument("--figure", default=None, help="also draw the localisations (PNG) here")
     p.add_argument("--figure-frames", type=int, default=8, help="reference frames drawn")
@@ -47,7 +55,16 @@ def main(argv: list[str] | None = None) -> None:
     if not Path(a.scene, "pairs.json").is_file():
         raise SystemExit(f"--scene: no pairs.json in {a.scene} (the LM-O development frames)")
     obj = resolve_object(a.object)
-    est = load_estimator(a.estimator, obj, precision=a.precision, localisation=a.localisation)
+    try:
+        est = load_estimator(
+            a.estimator,
+            obj,
+            precision=a.precision,
+            localisation=a.localisation,
+            depth_hypotheses=a.depth_hypotheses,
+        )
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     if a.figure_frames < 1:
         raise SystemExit(f"--figure-frames: expected >= 1, got {a.figure_frames}")
     views: list = []

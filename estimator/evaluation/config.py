@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from estimator.depth_hypotheses import check_depth_hypotheses
 from estimator.evaluation.methods import METHODS
 from estimator.precision import check_precision
 from estimator.stereo_localisation import check_localisation
@@ -40,6 +41,9 @@ class EvalConfig:
     localisation: str = "reference"
     """Which views pick the object's mask component: "reference" or "two-view" (ours and
     late fusion; ``estimator.stereo_localisation``); the monocular baseline has one view."""
+    depth_hypotheses: tuple[float, ...] = (1.0,)
+    """Factors of the initial centre's depth ours estimates at, keeping the most confident
+    (``estimator.depth_hypotheses``); the baselines use the centre as it is."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -50,3 +54,4 @@ class EvalConfig:
             )
         check_precision(self.precision)
         check_localisation(self.localisation)
+        object.__setattr__(self, "depth_hypotheses", check_depth_hypotheses(self.depth_hypotheses))

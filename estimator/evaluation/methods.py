@@ -39,7 +39,7 @@ METHODS = (
 
 
 def _variant(estimator: TwoViewEstimator, **changes: Any) -> TwoViewEstimator:
-    """A copy of ``estimator`` with config ``changes``, its weights, precision and localisation."""
+    """A copy of ``estimator`` with config ``changes``, its weights and run-time settings."""
     config = dataclasses.replace(estimator.config, **changes)
     model = TwoViewEstimator(config, estimator.object_model)
     missing, _ = model.load_state_dict(estimator.state_dict(), strict=False)
@@ -47,6 +47,7 @@ def _variant(estimator: TwoViewEstimator, **changes: Any) -> TwoViewEstimator:
         raise RuntimeError(f"ablation {changes}: weights missing for {missing[:3]}")
     model.set_precision(estimator.precision_request)
     model.set_localisation(estimator.localisation)
+    model.set_depth_hypotheses(estimator.depth_hypotheses)
     return model.to(estimator.keypoints_obj.device).eval()
 
 

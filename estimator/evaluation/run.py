@@ -226,7 +226,11 @@ def run_evaluation(
         found: dict[int, tuple[TwoViewEstimator, Path]] = {}
         for c in map(Path, paths):
             net = load_estimator(
-                c, models_dir=models, precision=config.precision, localisation=config.localisation
+                c,
+                models_dir=models,
+                precision=config.precision,
+                localisation=config.localisation,
+                depth_hypotheses=config.depth_hypotheses,  # ours only; baselines ignore it
             )
             if not is_kind(net):
                 raise ValueError(f"{arg}: {c} is not {kind} ({type(net).__name__})")

@@ -316,7 +316,10 @@ def estimate_views(
     number (``volume.build_fused_volume``). A query whose crop is undefined (the initial
     centre behind its camera) is left out; with none left the estimate is ``not_found``.
     Under ``model.localisation == "two-view"`` (and no ``center``) the first query picks the
-    reference's mask component and refines its depth (:func:`recentre_with_query`).
+    reference's mask component and refines its depth (:func:`recentre_with_query`); with
+    ``model.depth_hypotheses`` other than ``(1.0,)`` (and ``center`` None or the reference's
+    own) the estimate runs at each factor of the initial centre's depth and the most
+    confident one is returned (:mod:`estimator.depth_hypotheses`).
 
     Args:
         model: the estimator.
@@ -358,16 +361,33 @@ def estimate_views(
                 f"got {query.rgb.shape}"
             )
         poses.append(_check_pose(T, "T_query_ref" if len(queries) == 1 else f"T_query_refs[{i}]"))
+    factors = model.depth_hypotheses
     if center is not None:
         center = check_point("center", center)
         if not np.allclose(center, ref.center_ref, atol=1e-9):
             ref = encode_reference(model, ref.view, center)
+            factors = (1.0,)  # another centre is used as it is
     elif model.localisation == "two-view":
         ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
         return _not_found(model, ref.center_ref)
-    encoded = [(encode_query(model, ref, q, T), T) for q, T in zip(queries, poses, strict=True)]
-    return estimate_encoded(model, ref, encoded)
+    best = None
+    for factor in factors:  # estimator.depth_hypotheses: the most confident, the first on a tie
+        at = ref if factor == 1.0 else _rescaled(model, ref, factor)
+        if at.features is None:
+            continue
+        encoded = [(encode_query(model, at, q, T), T) for q, T in zip(queries, poses, strict=True)]
+        est = estimate_encoded(model, at, encoded)
+        if best is None or (est.found and (not best.found or est.confidence > best.confidence)):
+            best = est
+    return best if best is not None else _not_found(model, ref.center_ref)
+
+
+def _rescaled(model: TwoViewEstimator, ref: Reference, factor: float) -> Reference:
+    """The reference re-cut around ``factor * ref.center_ref`` (same pixel, another depth)."""
+    rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
+    loc = ref.features.localisation if ref.features is not None else None
+    return _reference_at(model, ref.view, rgb, K, np.asarray(ref.center_ref) * factor, loc)
 
 
 def estimate_encoded(

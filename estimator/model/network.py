@@ -25,12 +25,14 @@ The losses are in :mod:`estimator.model.losses`, the numpy boundary (``predict``
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
+from estimator import depth_hypotheses as depth_hypotheses_lib
 from estimator import geometry, keypoints, solver, volume
 from estimator import precision as precision_lib
 from estimator.calibration import Calibration
@@ -117,6 +119,9 @@ class TwoViewEstimator(nn.Module):
         """Which views pick the object's mask component: ``"reference"`` (the most probable
         one) or ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``);
         a run-time setting (:meth:`set_localisation`), not saved with the weights."""
+        self.depth_hypotheses = depth_hypotheses_lib.DEFAULT
+        """Factors of the initial centre's depth to estimate at, the most confident kept
+        (``estimator.depth_hypotheses``); a run-time setting (:meth:`set_depth_hypotheses`)."""
         self._fused = FusedCache()  # bf16 inference copies (BatchNorm folded), see model.fused
 
     kind = "two-view"
@@ -168,6 +173,19 @@ class TwoViewEstimator(nn.Module):
             self.
         """
         self.localisation = check_localisation(localisation)
+        return self
+
+    def set_depth_hypotheses(self, factors: Sequence[float]) -> TwoViewEstimator:
+        """Estimate at several initial depths, ``factor * centre``, and keep the most confident.
+
+        Args:
+            factors: e.g. ``(0.8, 1.0, 1.25)``; ``(1.0,)`` is the plain estimate (see
+                :mod:`estimator.depth_hypotheses`).
+
+        Returns:
+            self.
+        """
+        self.depth_hypotheses = depth_hypotheses_lib.check_depth_hypotheses(factors, "factors")
         return self
 
     # ------------------------------------------------------------------ forward
