@@ -371,16 +371,21 @@ def estimate_views(
         ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
         return _not_found(model, ref.center_ref)
-    best = None
-    for factor in factors:  # estimator.depth_hypotheses: the most confident, the first on a tie
+    if len(factors) == 1 and factors[0] == 1.0:
+        encoded = [(encode_query(model, ref, q, T), T) for q, T in zip(queries, poses, strict=True)]
+        return estimate_encoded(model, ref, encoded)
+    best = None  # estimator.depth_hypotheses: the most confident (raw), the first on a tie
+    for factor in factors:
         at = ref if factor == 1.0 else _rescaled(model, ref, factor)
         if at.features is None:
             continue
         encoded = [(encode_query(model, at, q, T), T) for q, T in zip(queries, poses, strict=True)]
-        est = estimate_encoded(model, at, encoded)
+        est = _estimate_raw(model, at, encoded)
         if best is None or (est.found and (not best.found or est.confidence > best.confidence)):
             best = est
-    return best if best is not None else _not_found(model, ref.center_ref)
+    if best is None:
+        return _not_found(model, ref.center_ref)
+    return best._replace(confidence=_calibrated(model, best.confidence)) if best.found else best
 
 
 def _rescaled(model: TwoViewEstimator, ref: Reference, factor: float) -> Reference:
@@ -410,6 +415,23 @@ def estimate_encoded(
     Returns:
         Estimate (see :func:`estimate`).
     """
+    est = _estimate_raw(model, ref, encoded)
+    return est._replace(confidence=_calibrated(model, est.confidence)) if est.found else est
+
+
+def _calibrated(model: TwoViewEstimator, conf: float) -> float:
+    """The raw confidence through the model's calibration, where it has one."""
+    if model.confidence_calibration is None:
+        return conf
+    return float(model.confidence_calibration.apply([conf])[0])  # the probability of success
+
+
+def _estimate_raw(
+    model: TwoViewEstimator,
+    ref: Reference,
+    encoded: Sequence[tuple[RoiView | None, np.ndarray]],
+) -> Estimate:
+    """:func:`estimate_encoded` with the raw confidence (no calibration)."""
     if ref.features is None:
         return _not_found(model, ref.center_ref)
     encoded = [(q, T) for q, T in encoded if q is not None]
@@ -430,8 +452,6 @@ def estimate_encoded(
             r.features, q.features, t(r.K), t(T), t(ref.center_ref), t(q.K), extra=extra
         )
         conf = float(confidence(model, out)[0])
-    if model.confidence_calibration is not None:  # the probability of success
-        conf = float(model.confidence_calibration.apply([conf])[0])
     level = out.fine if out.fine is not None else out.coarse
     T = out.T_ref_obj[0].double().cpu().numpy()
     kp = level.keypoints[0].double().cpu().numpy()

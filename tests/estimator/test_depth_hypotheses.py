@@ -49,7 +49,7 @@ def _scene(tiny, monkeypatch):
 
 
 def _fake_estimates(monkeypatch, confidences):
-    """estimate_encoded returns the next of ``confidences`` (None: not found), recording centres."""
+    """The raw estimate returns the next of ``confidences`` (None: not found), recording centres."""
     centres, queue = [], list(confidences)
 
     def fake(model, ref, encoded):
@@ -61,7 +61,7 @@ def _fake_estimates(monkeypatch, confidences):
             return Estimate(T, np.zeros((9, 3)), np.zeros(9), 0.0, False)
         return Estimate(T, np.zeros((9, 3)), np.zeros(9), conf, True)
 
-    monkeypatch.setattr(inference, "estimate_encoded", fake)
+    monkeypatch.setattr(inference, "_estimate_raw", fake)
     return centres
 
 
@@ -92,6 +92,21 @@ def test_one_estimate_per_factor_along_the_ray_and_the_most_confident_is_returne
 
     with pytest.raises(ValueError, match="factors"):
         tiny.set_depth_hypotheses(())
+
+
+def test_the_raw_confidence_picks_the_hypothesis_and_the_calibrated_one_is_reported(
+    tiny, monkeypatch
+):
+    from estimator.calibration import Calibration
+
+    ref, query, T = _scene(tiny, monkeypatch)
+    c = np.asarray(ref.center_ref, float)
+    flat = Calibration("isotonic", x=(0.0, 1.0), y=(0.5, 0.5), n=10)  # every raw value -> 0.5
+    tiny.set_confidence_calibration(flat).set_depth_hypotheses((0.8, 1.0, 1.25))
+    _fake_estimates(monkeypatch, [0.2, 0.7, 0.4])
+    est = tiny.estimate(ref, query, T)
+    assert np.allclose(est.T_ref_obj[:3, 3], c)  # the raw 0.7, not the first of three 0.5s
+    assert est.confidence == pytest.approx(0.5)
 
 
 def test_the_setting_reaches_the_estimator_from_the_loader_and_the_evaluation(tiny):
