@@ -2,10 +2,11 @@
 
 The initial centre's depth comes from the mask's apparent size (``roi.center_from_region``):
 ``z = size_depth_factor * f * diameter / extent``. Far away the mask at 160x120 is a few
-tens of pixels wide, and a pixel or two of error in its extent moves ``z`` by more than half
-the coarse volume's depth (16 cells of 3 cm in the fast preset): the object then lies
-outside the volume, and the pose fails whatever the network sees. On the glue's held-out
-renders, ours' median depth error is 0.6 cm at 0.3-0.7 m and 46 cm at 1.0-1.3 m
+tens of pixels wide, and a few pixels of error in its extent move ``z`` by tens of
+centimetres, up to and past half the coarse volume's depth (16 cells of 3 cm in the fast
+preset): the object then lies outside the volume, and the pose fails whatever the network
+sees. On the glue's held-out
+renders, its 3000-step model's median depth error is 0.6 cm at 0.3-0.7 m and 46 cm at 1.0-1.3 m
 (``scripts/pose_error_parts.py --by-depth``), where the real LM-O frames are.
 
 With ``factors = (0.8, 1.0, 1.25)`` the estimate runs once per factor, the reference and
