@@ -1,4 +1,4 @@
-# The "fast" estimator (issue 16's eight LM-O objects; shipped as checkpoints/estimator-lmo-glue.pt, trained with steps=3000, 4313 s fp32 on a 2-core CPU whose steps took 1.36 s, twice the earlier sessions') for the real LM-O glue mesh (obj_id 11), rendered in its scanned colours,
+# The "fast" estimator (issue 16's eight LM-O objects; shipped as checkpoints/estimator-lmo-glue.pt, 6000 steps as the other six, 8040 s fp32 on a 2-core CPU, 1.2-1.3 s a step; the earlier 3000-step model is in docs/results/real-frames.md) for the real LM-O glue mesh (obj_id 11), rendered in its scanned colours,
 # trained on crops around the object (estimator.roi) from cameras aimed anywhere, 0.3-1.3 m away.
 #
 # Data (rendered once, ~5 min at 320x240; envs.viewpoints draws the cameras):
@@ -20,7 +20,7 @@ preset: fast
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
 estimator: {coarse_shape: [16, 16, 16], coarse_spacing: 0.03}
-steps: 3000             # the shipped model's; the other six objects' 6000 did not fit a session on a CPU twice as slow (1.4 s a step)
+steps: 6000
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
@@ -33,7 +33,7 @@ roi_depth_scale: [0.8, 1.25]
 val_every: 500
 ckpt_every: 100
 log_every: 10
-out_dir: runs/estimator-wild-lmo-glue-3k
+out_dir: runs/estimator-wild-lmo-glue
 seed: 0
 num_workers: 1
 augment: true
