@@ -225,7 +225,13 @@ def recentre_with_query(
     if i == 0 and j is None:
         return ref
     center = fused_center(regions[i], None if j is None else q_regions[j], *args)
+    return _recut(model, ref, center)
+
+
+def _recut(model: TwoViewEstimator, ref: Reference, center: np.ndarray) -> Reference:
+    """The reference view cut again around ``center`` (3,), keeping its localisation."""
     rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
+    loc = None if ref.features is None else ref.features.localisation
     return _reference_at(model, ref.view, rgb, K, center, loc)
 
 
@@ -371,12 +377,9 @@ def estimate_views(
         ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
         return _not_found(model, ref.center_ref)
-    if len(factors) == 1 and factors[0] == 1.0:
-        encoded = [(encode_query(model, ref, q, T), T) for q, T in zip(queries, poses, strict=True)]
-        return estimate_encoded(model, ref, encoded)
     best = None  # estimator.depth_hypotheses: the most confident (raw), the first on a tie
     for factor in factors:
-        at = ref if factor == 1.0 else _rescaled(model, ref, factor)
+        at = ref if factor == 1.0 else _recut(model, ref, np.asarray(ref.center_ref) * factor)
         if at.features is None:
             continue
         encoded = [(encode_query(model, at, q, T), T) for q, T in zip(queries, poses, strict=True)]
@@ -386,13 +389,6 @@ def estimate_views(
     if best is None:
         return _not_found(model, ref.center_ref)
     return best._replace(confidence=_calibrated(model, best.confidence)) if best.found else best
-
-
-def _rescaled(model: TwoViewEstimator, ref: Reference, factor: float) -> Reference:
-    """The reference re-cut around ``factor * ref.center_ref`` (same pixel, another depth)."""
-    rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
-    loc = ref.features.localisation if ref.features is not None else None
-    return _reference_at(model, ref.view, rgb, K, np.asarray(ref.center_ref) * factor, loc)
 
 
 def estimate_encoded(
