@@ -11,7 +11,8 @@ target lookalike), ``train_occluded`` (200, seed 500000), ``val`` (20, seed 7000
 held-out ``test`` (40, paper trajectories only) and ``test_occluded`` (60, seed 2000000).
 Each is ``scripts/render_dataset.py`` (resumable scene by scene; ~6.5 min for all five at
 320x240 on a 2-core CPU). ``--scene-config`` renders them with other scene settings (e.g.
-``configs/scene_realism.yaml``).
+``configs/scene_realism.yaml``); ``--distance LO HI`` draws every split's cameras at another
+range of distances (e.g. ``0.5 1.5``, LM-O's real frames are 0.75-1.44 m away).
 """
 
 from __future__ import annotations
@@ -33,9 +34,20 @@ SPLITS = {
 """Each split's ``render_dataset.py`` flags."""
 
 
-def commands(obj: str, out: str, splits=tuple(SPLITS), scene_config: str | None = None):
-    """The ``render_dataset.py`` command of each split."""
+def commands(
+    obj: str,
+    out: str,
+    splits=tuple(SPLITS),
+    scene_config: str | None = None,
+    distance: tuple[float, float] | None = None,
+):
+    """The ``render_dataset.py`` command of each split; ``distance`` = (low, high) metres."""
     extra = ["--scene-config", scene_config] if scene_config else []
+    if distance is not None:
+        lo, hi = distance
+        if not 0 < lo <= hi:
+            raise ValueError(f"distance: expected 0 < low <= high metres, got {distance}")
+        extra += ["--distance", repr(float(lo)), repr(float(hi))]
     return [
         [sys.executable, "scripts/render_dataset.py", "--out", out, "--object", obj,
          "--split", s, *SPLITS[s], *extra]
@@ -49,8 +61,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="dataset root (e.g. data/lmo-duck-wild)")
     p.add_argument("--splits", nargs="+", default=list(SPLITS), choices=list(SPLITS))
     p.add_argument("--scene-config", default=None, help="YAML of SceneConfig fields")
+    p.add_argument(
+        "--distance",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="camera distances of every split, metres (default 0.3 1.3)",
+    )
     a = p.parse_args(argv)
-    for cmd in commands(a.object, a.out, a.splits, a.scene_config):
+    if a.distance is not None and not 0 < a.distance[0] <= a.distance[1]:
+        p.error(f"--distance: expected 0 < LO <= HI metres, got {a.distance[0]} {a.distance[1]}")
+    for cmd in commands(a.object, a.out, a.splits, a.scene_config, a.distance):
         print(" ".join(cmd[1:]), flush=True)
         subprocess.run(cmd, check=True)
     return 0

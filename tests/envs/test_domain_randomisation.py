@@ -223,3 +223,16 @@ def test_realism_ablation_checkpoint_row_is_only_evaluated(tmp_path, capsys):
                        (f"x={tmp_path / 'missing.pt'}", "not a file")):  # fmt: skip
         with pytest.raises(SystemExit, match=match):
             ablr.main([*base, "--checkpoint-row", bad])
+
+
+def test_render_wild_passes_the_camera_distance_to_every_split():
+    rw = load_script("render_wild")
+    cmds = rw.commands("lmo:11", "data/x", ("train", "val"), distance=(0.5, 1.5))
+    for cmd in cmds:
+        i = cmd.index("--distance")
+        assert cmd[i + 1 : i + 3] == ["0.5", "1.5"]
+    assert all("--distance" not in c for c in rw.commands("lmo:11", "data/x", ("train",)))
+    with pytest.raises(ValueError, match="distance"):
+        rw.commands("lmo:11", "data/x", ("train",), distance=(1.5, 0.5))
+    with pytest.raises(SystemExit):
+        rw.main(["--object", "lmo:11", "--out", "data/x", "--distance", "0", "1"])
