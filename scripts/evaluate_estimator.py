@@ -14,8 +14,7 @@ import argparse
 import sys
 
 from estimator.evaluation import METHODS, EvalConfig, run_evaluation
-from estimator.precision import PRECISIONS
-from estimator.stereo_localisation import LOCALISATIONS
+from estimator.run_options import add_run_options, run_options
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,29 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-bad", action="store_true", help="skip corrupt images with a warning")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 per process)")
     p.add_argument("--no-progress-bar", action="store_true")
-    p.add_argument(
-        "--precision",
-        default="auto",
-        choices=PRECISIONS,
-        help="the network's convolutions (auto: bf16 where the CPU/GPU has bf16 units)",
-    )
-    p.add_argument(
-        "--localisation",
-        default="reference",
-        choices=LOCALISATIONS,
-        help="which views pick the object's mask component (two-view: the one the query agrees "
-        "with; ours and late fusion)",
-    )
-    p.add_argument(
-        "--depth-hypotheses",
-        type=float,
-        nargs="+",
-        default=[1.0],
-        metavar="FACTOR",
-        help="ours estimates at each factor of the initial centre's depth and keeps the most "
-        "confident (e.g. 0.8 1.0 1.25; estimator.depth_hypotheses)",
-    )
+    add_run_options(p, localisation=True, depth_hypotheses=True, applies_to="ours and late fusion")
     a = p.parse_args(argv)
+    opts = run_options(p, a)
     import torch
 
     torch.set_num_threads(a.threads)
@@ -72,11 +51,9 @@ def main(argv: list[str] | None = None) -> int:
             num_hard_cases=a.hard_cases,
             skip_bad=a.skip_bad,
             progress=not a.no_progress_bar,
-            precision=a.precision,
-            localisation=a.localisation,
-            depth_hypotheses=tuple(a.depth_hypotheses),
+            **opts,
         )
-    except ValueError as e:  # e.g. a depth factor out of range
+    except ValueError as e:  # EvalConfig's own checks
         p.error(str(e))
     run_evaluation(a.checkpoint, a.data, a.out, cfg, pvnet_checkpoints=a.pvnet)
     return 0

@@ -23,7 +23,7 @@ from estimator.evaluation.intervals import bootstrap_mean
 from estimator.evaluation.real_dev import evaluate_real_pairs
 from estimator.io import atomic_write_json
 from estimator.loading import load_estimator
-from estimator.stereo_localisation import LOCALISATIONS
+from estimator.run_options import add_run_options, run_options
 
 REAL_DEV = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo" / "real_dev"
 
@@ -33,21 +33,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--estimator", required=True, help="exported estimator or checkpoint")
     p.add_argument("--object", default="lmo:1", help="lmo:<obj_id>")
     p.add_argument("--scene", default=str(REAL_DEV / "000002"), help="BOP scene with pairs.json")
-    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
-    p.add_argument(
-        "--localisation",
-        default="reference",
-        choices=LOCALISATIONS,
-        help="which views pick the mask component (two-view: the one the query agrees with)",
-    )
-    p.add_argument(
-        "--depth-hypotheses",
-        type=float,
-        nargs="+",
-        default=[1.0],
-        metavar="FACTOR",
-        help="estimate at each factor of the initial centre's depth, keep the most confident",
-    )
+    add_run_options(p, localisation=True, depth_hypotheses=True)
     p.add_argument("--json", default=None, help="also write the per-pair results here")
     p.add_argument("--figure", default=None, help="also draw the localisations (PNG) here")
     p.add_argument("--figure-frames", type=int, default=8, help="reference frames drawn")
@@ -59,9 +45,7 @@ def main(argv: list[str] | None = None) -> None:
         est = load_estimator(
             a.estimator,
             obj,
-            precision=a.precision,
-            localisation=a.localisation,
-            depth_hypotheses=a.depth_hypotheses,
+            **run_options(p, a),
         )
     except ValueError as e:
         raise SystemExit(str(e)) from None

@@ -19,6 +19,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from estimator.run_options import add_run_options, run_options
+
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -29,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-sets", type=int, default=0, help="view sets per split (0: all)")
     p.add_argument("--out", required=True, help="results folder")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    add_run_options(p)
     p.add_argument("--no-progress-bar", action="store_true")
     a = p.parse_args(argv)
     import torch
@@ -55,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         if not Path(path).is_file():
             p.error(f"--model: no file {path}")
         models[name] = load_estimator(
-            path, models_dir=models_dir_for(a.data[0]), precision=a.precision
+            path, models_dir=models_dir_for(a.data[0]), **run_options(p, a)
         )
     comparisons = []
     for c in a.compare:

@@ -22,6 +22,7 @@ from envs.probes import absent_probe, aim_probe, depth_probe, fixation_probe
 from estimator.evaluation.intervals import bootstrap_mean, paired_difference
 from estimator.io import atomic_write_json
 from estimator.loading import load_estimator
+from estimator.run_options import add_run_options, run_options
 
 
 def _pct(x: np.ndarray) -> str:
@@ -38,12 +39,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--fixation-pairs", type=int, default=200)
     p.add_argument("--absent-scenes", type=int, default=50)
     p.add_argument("--depth-scenes", type=int, default=100)
-    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"))
+    add_run_options(p)
     p.add_argument("--json", default=None, help="also write the figures here")
     args = p.parse_args(argv)
 
     obj = resolve_object(args.object)
-    est = load_estimator(args.estimator, obj, precision=args.precision)
+    est = load_estimator(args.estimator, obj, **run_options(p, args))
     s0 = args.seed
     report: dict = {"estimator": args.estimator, "object": args.object, "seed": s0}
 
