@@ -7,8 +7,9 @@
 #   .venv/bin/python scripts/render_dataset.py --out data/lmo-eggbox-wild --object lmo:10 --split val --seed 700000 --scenes 20 --views 10 --env-move-prob 0
 # Train (resumable; a killed run loses at most ckpt_every steps):
 #   .venv/bin/python scripts/train_estimator.py --config configs/estimator_fast_lmo_eggbox.yaml [--resume]
-# bf16 on the CPU's AMX units, batch 4, 1 torch thread: ~0.45-0.55 s per step, so 6000 steps take
-# about 45-60 minutes on one core.
+# Batch 4, 1 torch thread: ~0.45-0.55 s per step with bf16 on a CPU's AMX units (6000 steps in
+# 45-60 minutes on one core); 0.8-1.4 s in fp32 on a 2-core CPU without them (the shipped runs'
+# wall times: checkpoints/manifest.json).
 data: [data/lmo-eggbox-wild/train, data/lmo-eggbox-wild/train_occluded]
 val_data: [data/lmo-eggbox-wild/val]
 val_scenes: 0
