@@ -1,4 +1,4 @@
-# The "fast" estimator (issue 16's eight LM-O objects; shipped as checkpoints/estimator-lmo-holepuncher.pt, trained with steps=3000 as the glue, 4483 s fp32 on a 2-core CPU whose steps took 1.41 s) for the real LM-O holepuncher mesh (obj_id 12), rendered in its scanned colours,
+# The "fast" estimator (issue 16's eight LM-O objects; shipped as checkpoints/estimator-lmo-holepuncher.pt, 6000 steps as the other seven, 8395 s fp32 on a 2-core CPU over three sessions, 1.2-1.6 s a step; the earlier 3000-step model is in docs/results/real-frames.md) for the real LM-O holepuncher mesh (obj_id 12), rendered in its scanned colours,
 # trained on crops around the object (estimator.roi) from cameras aimed anywhere, 0.3-1.3 m away.
 #
 # Data (rendered once, ~5 min at 320x240; envs.viewpoints draws the cameras):
@@ -21,7 +21,7 @@ preset: fast
 # mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
 # on the training data.
 estimator: {coarse_shape: [16, 16, 16], coarse_spacing: 0.03}
-steps: 3000             # the shipped model's; the other six objects' 6000 did not fit a session on a CPU twice as slow (1.4 s a step)
+steps: 6000
 batch_size: 4
 lr: 0.001
 weight_decay: 0.0001
@@ -34,7 +34,7 @@ roi_depth_scale: [0.8, 1.25]
 val_every: 500
 ckpt_every: 100
 log_every: 10
-out_dir: runs/estimator-wild-lmo-holepuncher-3k
+out_dir: runs/estimator-wild-lmo-holepuncher
 seed: 0
 num_workers: 1
 augment: true
