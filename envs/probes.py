@@ -269,12 +269,15 @@ def depth_probe(
     move_m: tuple[float, float] = (0.10, 0.25),
     scene_config: SceneConfig | None = None,
     object_model: Any = None,
+    true_center: bool = False,
 ) -> dict[float, dict[str, np.ndarray]]:
     """Probe (d): is the object found and scored near and far?
 
     Per seed and depth: a reference camera at that distance looking at the target and a
     query camera moved sideways or up/down by ``move_m`` (scaled with the depth / 0.6, so the
-    angle between the views stays alike), looking at the target.
+    angle between the views stays alike), looking at the target. ``true_center`` gives the
+    estimator the target's true centre instead of its own localisation: what is left of a
+    failure then is the network's, not the initial centre's.
 
     Args:
         estimator: any ``PoseEstimator``.
@@ -283,6 +286,7 @@ def depth_probe(
         move_m: query move range at 0.6 m, metres.
         scene_config: render settings (default 320 x 240).
         object_model: the object to render (None: the estimator's, if an ``ObjectModel``).
+        true_center: pass ``center=`` the target's centre in the reference camera (metres).
 
     Returns:
         depth -> ``{"found": (S,) bool, "success": (S,) bool, "error": (S,) metres}``.
@@ -306,7 +310,12 @@ def depth_probe(
                 move = rng.uniform(*move_m) * z / 0.6
                 query = p.scene.render(_query_camera(rng, ref.T_world_cam, target, move))
                 T_qr = relative_pose(query.T_cam_world, ref.T_cam_world)
-                est = estimator.estimate(enc, query, T_qr, rng=np.random.default_rng(seed))
+                center = None
+                if true_center:
+                    center = ref.T_cam_world[:3, :3] @ target + ref.T_cam_world[:3, 3]
+                est = estimator.estimate(
+                    enc, query, T_qr, center=center, rng=np.random.default_rng(seed)
+                )
                 err = p.scorer.error(est.T_ref_obj, ref.T_cam_obj)
                 r = out[float(z)]
                 r["found"][i], r["success"][i], r["error"][i] = (

@@ -6,7 +6,9 @@
 (a) the predicted mask's centroid error (pixels at 160 x 120) with the camera aimed at the
 object and 10 / 25 / 40 % of the image width away; (b) success with the query camera looking
 at the true centre vs 10 cm off, on the same pairs; (c) found on blank, noise and
-object-absent reference images; (d) found and success with the object at 0.35 m and 1.2 m.
+object-absent reference images; (d) found and success with the object at 0.35 m and 1.2 m
+(``--depths``), with ``--true-centre`` also given the true centre (the network alone).
+``--probes d`` runs only some of them.
 Scenes are drawn from held-out seeds (``--seed``, default 3_000_000: no training or test
 split uses them).
 """
@@ -39,15 +41,41 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--fixation-pairs", type=int, default=200)
     p.add_argument("--absent-scenes", type=int, default=50)
     p.add_argument("--depth-scenes", type=int, default=100)
+    p.add_argument("--depths", type=float, nargs="+", default=[0.35, 1.2], help="(d), metres")
+    p.add_argument(
+        "--true-centre", action="store_true", help="(d) again with the true centre given, paired"
+    )
+    p.add_argument("--probes", nargs="+", default=list("abcd"), choices=list("abcd"))
     add_run_options(p)
     p.add_argument("--json", default=None, help="also write the figures here")
     args = p.parse_args(argv)
+    counts = {"a": "aim_scenes", "b": "fixation_pairs", "c": "absent_scenes", "d": "depth_scenes"}
+    for name in (counts[k] for k in args.probes):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')}: expected >= 1, got {getattr(args, name)}")
+    if any(not (0.1 <= z <= 3.0) for z in args.depths):
+        p.error(f"--depths: expected distances in [0.1, 3] metres, got {args.depths}")
 
     obj = resolve_object(args.object)
     est = load_estimator(args.estimator, obj, **run_options(p, args))
     s0 = args.seed
     report: dict = {"estimator": args.estimator, "object": args.object, "seed": s0}
 
+    if "a" in args.probes:
+        _aim(est, obj, args, report)
+    if "b" in args.probes:
+        _fixation(est, obj, args, report)
+    if "c" in args.probes:
+        _absent(est, obj, args, report)
+    if "d" in args.probes:
+        _depth(est, obj, args, report)
+    if args.json:
+        atomic_write_json(args.json, report)
+        print(f"wrote {args.json}")
+
+
+def _aim(est, obj, args, report: dict) -> None:
+    s0 = args.seed
     aim = aim_probe(est, range(s0, s0 + args.aim_scenes), object_model=obj)
     print(f"(a) mask centroid error at 160x120, {args.aim_scenes} scenes, camera at 0.6 m")
     report["aim"] = {}
@@ -62,7 +90,9 @@ def main(argv: list[str] | None = None) -> None:
         )
         report["aim"][str(o)] = {"median_px": med, "found": iv.value, "errors": err.tolist()}
 
-    s1 = s0 + 10_000
+
+def _fixation(est, obj, args, report: dict) -> None:
+    s1 = args.seed + 10_000
     fix = fixation_probe(est, range(s1, s1 + args.fixation_pairs), object_model=obj)
     diff = paired_difference(fix["off"].astype(float), fix["true"].astype(float))
     print(f"(b) fixation, {args.fixation_pairs} pairs (query moved 10-30 cm sideways/up/down)")
@@ -75,7 +105,9 @@ def main(argv: list[str] | None = None) -> None:
     report["fixation"] = {k: v.tolist() for k, v in fix.items()}
     report["fixation"]["difference"] = diff._asdict()
 
-    s2 = s0 + 20_000
+
+def _absent(est, obj, args, report: dict) -> None:
+    s2 = args.seed + 20_000
     absent = absent_probe(est, range(s2, s2 + args.absent_scenes), object_model=obj)
     print(f"(c) found on images without the object, {args.absent_scenes} each")
     for k in ("blank", "noise", "absent"):
@@ -85,15 +117,26 @@ def main(argv: list[str] | None = None) -> None:
         )
     report["absent"] = {k: v.tolist() for k, v in absent.items()}
 
-    s3 = s0 + 30_000
-    depth = depth_probe(est, range(s3, s3 + args.depth_scenes), object_model=obj)
+
+def _depth(est, obj, args, report: dict) -> None:
+    seeds = range(args.seed + 30_000, args.seed + 30_000 + args.depth_scenes)
+    depth = depth_probe(est, seeds, depths=args.depths, object_model=obj)
     print(f"(d) object near and far, {args.depth_scenes} scenes")
     for z, r in depth.items():
         print(f"    {z:.2f} m: found {_pct(r['found'])}, ADD(-S) < 0.1 d {_pct(r['success'])}")
     report["depth"] = {str(z): {k: v.tolist() for k, v in r.items()} for z, r in depth.items()}
-    if args.json:
-        atomic_write_json(args.json, report)
-        print(f"wrote {args.json}")
+    if not args.true_centre:
+        return
+    given = depth_probe(est, seeds, depths=args.depths, object_model=obj, true_center=True)
+    print("    the same pairs with the true centre given (the network alone):")
+    report["depth_true_centre"] = {}
+    for z, r in given.items():
+        diff = paired_difference(r["success"].astype(float), depth[z]["success"].astype(float))
+        print(
+            f"    {z:.2f} m: ADD(-S) < 0.1 d {_pct(r['success'])}, given - localised "
+            f"{100 * diff.value:+5.1f} points [{100 * diff.low:+5.1f}, {100 * diff.high:+5.1f}]"
+        )
+        report["depth_true_centre"][str(z)] = {k: v.tolist() for k, v in r.items()}
 
 
 if __name__ == "__main__":

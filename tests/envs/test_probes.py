@@ -44,3 +44,41 @@ def test_object_is_found_near_and_far(mug):
     res = depth_probe(est, SEEDS[:4], depths=(0.35, 1.2), object_model=obj)
     for depth, r in res.items():
         assert r["found"].all(), (depth, r)
+
+
+class _CentreSpy:
+    """Passes through to an estimator, recording each ``center=`` against the true centre."""
+
+    def __init__(self, inner, obj):
+        self.inner, self.obj, self.errors, self.view = inner, obj, [], None
+
+    def encode_reference(self, view):
+        self.view = view
+        return self.inner.encode_reference(view)
+
+    def estimate(self, ref, query, T_query_ref, *, center=None, rng=None):
+        if center is not None:
+            T = self.view.T_cam_obj
+            truth = T[:3, :3] @ self.obj.center + T[:3, 3]
+            self.errors.append(float(np.linalg.norm(np.asarray(center) - truth)))
+        return self.inner.estimate(ref, query, T_query_ref, center=center, rng=rng)
+
+
+def test_the_depth_probe_can_give_the_true_centre(mug):
+    est, obj = mug
+    spy = _CentreSpy(est, obj)
+    depth_probe(spy, SEEDS[:2], depths=(0.35, 1.2), object_model=obj)
+    assert spy.errors == []  # its own localisation
+    given = depth_probe(spy, SEEDS[:2], depths=(0.35, 1.2), object_model=obj, true_center=True)
+    assert len(spy.errors) == 4 and max(spy.errors) < 1e-6
+    assert all(r["found"].all() for r in given.values())
+
+
+def test_the_probe_script_refuses_bad_depths_and_counts():
+    from tests.scripts import load_script
+
+    probe = load_script("probe_estimator")
+    base = ["--estimator", "x.pt", "--object", "mug"]
+    for bad in (["--depths", "5"], ["--probes", "d", "--depth-scenes", "0"]):
+        with pytest.raises(SystemExit):  # argparse's error, before any checkpoint is read
+            probe.main([*base, *bad])
