@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> None:
         "--true-centre", action="store_true", help="(d) again with the true centre given, paired"
     )
     p.add_argument("--probes", nargs="+", default=list("abcd"), choices=list("abcd"))
-    add_run_options(p)
+    add_run_options(p, localisation=True, depth_hypotheses=True)
     p.add_argument("--json", default=None, help="also write the figures here")
     args = p.parse_args(argv)
     counts = {"a": "aim_scenes", "b": "fixation_pairs", "c": "absent_scenes", "d": "depth_scenes"}

@@ -50,7 +50,7 @@ def test_parsed_values_and_bad_values_name_the_flag(capsys):
         ("evaluate_estimator", {"--precision", "--localisation", "--depth-hypotheses"}),
         ("evaluate_real_dev", {"--precision", "--localisation", "--depth-hypotheses"}),
         ("evaluate_views", {"--precision"}),
-        ("probe_estimator", {"--precision"}),
+        ("probe_estimator", {"--precision", "--localisation", "--depth-hypotheses"}),
     ],
 )
 def test_every_script_takes_its_run_options_from_the_one_definition(script, flags, capsys):
