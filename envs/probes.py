@@ -289,13 +289,16 @@ def depth_probe(
         true_center: pass ``center=`` the target's centre in the reference camera (metres).
 
     Returns:
-        depth -> ``{"found": (S,) bool, "success": (S,) bool, "error": (S,) metres}``.
+        depth -> ``{"found": (S,) bool, "success": (S,) bool, "error": (S,) metres,
+        "center_depth_error": (S,) metres}``, the last ``|z|`` of the reference's own initial
+        centre minus the true one (NaN where it localised nothing).
     """
     out = {
         float(z): {
             "found": np.zeros(len(seeds), bool),
             "success": np.zeros(len(seeds), bool),
             "error": np.zeros(len(seeds)),
+            "center_depth_error": np.full(len(seeds), np.nan),
         }
         for z in depths
     }
@@ -310,14 +313,15 @@ def depth_probe(
                 move = rng.uniform(*move_m) * z / 0.6
                 query = p.scene.render(_query_camera(rng, ref.T_world_cam, target, move))
                 T_qr = relative_pose(query.T_cam_world, ref.T_cam_world)
-                center = None
-                if true_center:
-                    center = ref.T_cam_world[:3, :3] @ target + ref.T_cam_world[:3, 3]
+                truth = ref.T_cam_world[:3, :3] @ target + ref.T_cam_world[:3, 3]
+                center = truth if true_center else None
                 est = estimator.estimate(
                     enc, query, T_qr, center=center, rng=np.random.default_rng(seed)
                 )
                 err = p.scorer.error(est.T_ref_obj, ref.T_cam_obj)
                 r = out[float(z)]
+                if getattr(enc, "center_ref", None) is not None:
+                    r["center_depth_error"][i] = abs(float(enc.center_ref[2]) - truth[2])
                 r["found"][i], r["success"][i], r["error"][i] = (
                     bool(est.found),
                     bool(p.scorer.success(err)),

@@ -123,7 +123,12 @@ def _depth(est, obj, args, report: dict) -> None:
     depth = depth_probe(est, seeds, depths=args.depths, object_model=obj)
     print(f"(d) object near and far, {args.depth_scenes} scenes")
     for z, r in depth.items():
-        print(f"    {z:.2f} m: found {_pct(r['found'])}, ADD(-S) < 0.1 d {_pct(r['success'])}")
+        dz = r["center_depth_error"][np.isfinite(r["center_depth_error"])]
+        med = 100 * float(np.median(dz)) if dz.size else float("nan")
+        print(
+            f"    {z:.2f} m: found {_pct(r['found'])}, ADD(-S) < 0.1 d {_pct(r['success'])}, "
+            f"initial centre's depth off by {med:.1f} cm (median)"
+        )
     report["depth"] = {str(z): {k: v.tolist() for k, v in r.items()} for z, r in depth.items()}
     if not args.true_centre:
         return

@@ -72,6 +72,8 @@ def test_the_depth_probe_can_give_the_true_centre(mug):
     given = depth_probe(spy, SEEDS[:2], depths=(0.35, 1.2), object_model=obj, true_center=True)
     assert len(spy.errors) == 4 and max(spy.errors) < 1e-6
     assert all(r["found"].all() for r in given.values())
+    for r in given.values():  # the reference's own initial centre, recorded either way
+        assert np.isfinite(r["center_depth_error"]).all() and (r["center_depth_error"] < 0.5).all()
 
 
 def test_the_probe_script_refuses_bad_depths_and_counts():
