@@ -27,7 +27,8 @@ def add_run_options(
     *,
     localisation: bool = False,
     depth_hypotheses: bool = False,
-    applies_to: str = "",
+    localisation_scope: str = "",
+    hypotheses_scope: str = "",
 ) -> None:
     """Add ``--precision`` and, where asked, ``--localisation`` and ``--depth-hypotheses``.
 
@@ -35,10 +36,10 @@ def add_run_options(
         parser: the script's parser.
         localisation: add ``--localisation`` (reference | two-view).
         depth_hypotheses: add ``--depth-hypotheses FACTOR [FACTOR ...]``.
-        applies_to: appended to the localisation's and hypotheses' help, e.g. "ours and late
-            fusion" where a script runs other methods beside the estimator.
+        localisation_scope: appended to ``--localisation``'s help where a script runs other
+            methods beside the estimator, e.g. "ours and late fusion".
+        hypotheses_scope: the same for ``--depth-hypotheses``, e.g. "ours only".
     """
-    scope = f" ({applies_to})" if applies_to else ""
     parser.add_argument(
         "--precision",
         default="auto",
@@ -51,7 +52,7 @@ def add_run_options(
             default="reference",
             choices=LOCALISATIONS,
             help="which views pick the object's mask component (two-view: the one the query "
-            f"agrees with){scope}",
+            f"agrees with){_scope(localisation_scope)}",
         )
     if depth_hypotheses:
         parser.add_argument(
@@ -61,8 +62,13 @@ def add_run_options(
             default=[1.0],
             metavar="FACTOR",
             help="estimate at each factor of the initial centre's depth and keep the most "
-            f"confident, e.g. 0.8 1.0 1.25 (estimator.depth_hypotheses){scope}",
+            f"confident, e.g. 0.8 1.0 1.25 (estimator.depth_hypotheses){_scope(hypotheses_scope)}",
         )
+
+
+def _scope(text: str) -> str:
+    """``"; text"``, or nothing for no text (a flag's help suffix)."""
+    return f"; {text}" if text else ""
 
 
 def run_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict:

@@ -37,7 +37,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-bad", action="store_true", help="skip corrupt images with a warning")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1 per process)")
     p.add_argument("--no-progress-bar", action="store_true")
-    add_run_options(p, localisation=True, depth_hypotheses=True, applies_to="ours and late fusion")
+    add_run_options(
+        p,
+        localisation=True,
+        depth_hypotheses=True,
+        localisation_scope="ours and late fusion",
+        hypotheses_scope="ours only",
+    )
     a = p.parse_args(argv)
     opts = run_options(p, a)
     import torch

@@ -59,3 +59,6 @@ def test_every_script_takes_its_run_options_from_the_one_definition(script, flag
     out = capsys.readouterr().out
     for flag in {"--precision", "--localisation", "--depth-hypotheses"}:
         assert (flag in out) == (flag in flags), (script, flag)
+    if script == "evaluate_estimator":  # the hypotheses are ours alone; the baselines localise
+        flat = " ".join(out.split())
+        assert "ours only" in flat and "ours and late fusion" in flat
