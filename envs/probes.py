@@ -313,14 +313,14 @@ def depth_probe(
                 move = rng.uniform(*move_m) * z / 0.6
                 query = p.scene.render(_query_camera(rng, ref.T_world_cam, target, move))
                 T_qr = relative_pose(query.T_cam_world, ref.T_cam_world)
-                truth = ref.T_cam_world[:3, :3] @ target + ref.T_cam_world[:3, 3]
+                truth = transform_points(ref.T_cam_world, target[None])[0]
                 center = truth if true_center else None
                 est = estimator.estimate(
                     enc, query, T_qr, center=center, rng=np.random.default_rng(seed)
                 )
                 err = p.scorer.error(est.T_ref_obj, ref.T_cam_obj)
                 r = out[float(z)]
-                if getattr(enc, "center_ref", None) is not None:
+                if enc.center_ref is not None:
                     r["center_depth_error"][i] = abs(float(enc.center_ref[2]) - truth[2])
                 r["found"][i], r["success"][i], r["error"][i] = (
                     bool(est.found),

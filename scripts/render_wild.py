@@ -21,6 +21,8 @@ import argparse
 import subprocess
 import sys
 
+from envs.viewpoints import ViewpointConfig
+
 SPLITS = {
     "train": ["--scenes", "600", "--views", "10", "--env-move-prob", "0.25", "--lookalikes",
               "1", "--min-visib", "0.05"],
@@ -32,6 +34,9 @@ SPLITS = {
                       "--env-move-prob", "0"],
 }  # fmt: skip
 """Each split's ``render_dataset.py`` flags."""
+
+DEFAULT_DISTANCE = ViewpointConfig().distance_m
+"""The cameras' distances without ``--distance`` (``envs.viewpoints``), metres."""
 
 
 def commands(
@@ -67,12 +72,14 @@ def main(argv: list[str] | None = None) -> int:
         nargs=2,
         default=None,
         metavar=("LO", "HI"),
-        help="camera distances of every split, metres (default 0.3 1.3)",
+        help="camera distances of every split, metres (default {} {})".format(*DEFAULT_DISTANCE),
     )
     a = p.parse_args(argv)
-    if a.distance is not None and not 0 < a.distance[0] <= a.distance[1]:
-        p.error(f"--distance: expected 0 < LO <= HI metres, got {a.distance[0]} {a.distance[1]}")
-    for cmd in commands(a.object, a.out, a.splits, a.scene_config, a.distance):
+    try:
+        cmds = commands(a.object, a.out, a.splits, a.scene_config, a.distance)
+    except ValueError as e:
+        p.error(f"--{e}")
+    for cmd in cmds:
         print(" ".join(cmd[1:]), flush=True)
         subprocess.run(cmd, check=True)
     return 0
