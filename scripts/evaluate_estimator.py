@@ -4,6 +4,9 @@ Usage:
     python scripts/evaluate_estimator.py --checkpoint runs/mug/estimator.pt \
         --data data/mug/test data/mug/test_occluded --out results/mug [--skip-bad]
 
+``--true-centre`` (a diagnostic) gives ours the object's true centre as its initial centre:
+what is left of a failure is the pose estimate itself, not finding the object.
+
 Writes tables.md, results.json, fig4_accuracy_vs_occlusion.png, accuracy_vs_baseline.png,
 fig5_hard_cases.png and bop_<method>_<split>.csv to --out, and prints the tables.
 """
@@ -14,6 +17,7 @@ import argparse
 import sys
 
 from estimator.evaluation import METHODS, EvalConfig, run_evaluation
+from estimator.evaluation.config import TRUE_CENTRE_METHODS
 from estimator.run_options import add_run_options, run_options
 
 
@@ -30,7 +34,18 @@ def main(argv: list[str] | None = None) -> int:
         help="separately trained PVNets (objective pvnet), one per object, for the baselines",
     )
     p.add_argument("--out", required=True, help="results folder")
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=METHODS,
+        help=f"methods to run (default: all; with --true-centre: {' '.join(TRUE_CENTRE_METHODS)})",
+    )
+    p.add_argument(
+        "--true-centre",
+        action="store_true",
+        help="diagnostic: ours starts from the object's true centre (ground truth) instead of "
+        "its own localisation; ours and its ablations only",
+    )
     p.add_argument("--max-pairs", type=int, default=0, help="pairs per split (0: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the baselines' voting")
     p.add_argument("--hard-cases", type=int, default=4, help="pairs in Fig. 5")
@@ -51,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(a.threads)
     try:
         cfg = EvalConfig(
-            methods=tuple(a.methods),
+            methods=tuple(a.methods or (TRUE_CENTRE_METHODS if a.true_centre else METHODS)),
+            true_centre=a.true_centre,
             max_pairs=a.max_pairs,
             seed=a.seed,
             num_hard_cases=a.hard_cases,

@@ -9,7 +9,10 @@ from estimator.evaluation.methods import METHODS
 from estimator.precision import check_precision
 from estimator.stereo_localisation import check_localisation
 
-__all__ = ["EvalConfig"]
+__all__ = ["TRUE_CENTRE_METHODS", "EvalConfig"]
+
+TRUE_CENTRE_METHODS = ("ours_coarse", "ours", "ours_svd")
+"""The methods ``EvalConfig.true_centre`` applies to: ours and its ablations."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,11 @@ class EvalConfig:
     depth_hypotheses: tuple[float, ...] = (1.0,)
     """Factors of the initial centre's depth ours estimates at, keeping the most confident
     (``estimator.depth_hypotheses``); the baselines use the centre as it is."""
+    true_centre: bool = False
+    """A diagnostic, not a method's figure: ours starts from the object's true centre in the
+    reference camera (from the ground truth) instead of its own localisation, so that a
+    failure splits into finding the object and estimating its pose once found. Only the
+    methods in :data:`TRUE_CENTRE_METHODS` (the baselines' crops come from their own masks)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "methods", tuple(self.methods))
@@ -55,3 +63,9 @@ class EvalConfig:
         check_precision(self.precision)
         check_localisation(self.localisation)
         object.__setattr__(self, "depth_hypotheses", check_depth_hypotheses(self.depth_hypotheses))
+        if self.true_centre and not set(self.methods) <= set(TRUE_CENTRE_METHODS):
+            others = sorted(set(self.methods) - set(TRUE_CENTRE_METHODS))
+            raise ValueError(
+                f"methods: true_centre gives ours its initial centre; expected a subset of "
+                f"{TRUE_CENTRE_METHODS}, got also {others}"
+            )

@@ -138,10 +138,12 @@ def evaluate_split(
         kp_gt = transform_points(T_gt, kp_obj)
         group = pairs.groups[i] if pairs.groups else str(pair.ref.scene_id)
         vf = math.nan if pair.ref.visib_fract is None else float(pair.ref.visib_fract)
+        center_gt = T_gt[:3, :3] @ np.asarray(obj.center, np.float64) + T_gt[:3, 3]  # (3,)
+        center = center_gt if config.true_centre else None
         for name, method in methods.items():
             t0 = time.perf_counter()
             ref = method.encode_reference(pair.ref)
-            est = method.estimate(ref, pair.query, pair.T_query_ref)
+            est = method.estimate(ref, pair.query, pair.T_query_ref, center=center)
             dt = time.perf_counter() - t0
             err, kerr = _score(est, T_gt, scorer, kp_gt)
             results.append(
@@ -163,7 +165,7 @@ def evaluate_split(
                     bool(est.found),
                     float(est.confidence),
                     np.asarray(est.T_ref_obj, np.float64).tolist(),
-                    float((T_gt[:3, :3] @ np.asarray(obj.center) + T_gt[:3, 3])[2]),
+                    float(center_gt[2]),
                     group,
                 )
             )
@@ -282,12 +284,13 @@ def run_evaluation(
                 hard = hard_cases(res, pairs, idx, config.num_hard_cases)
                 hard_points = np.asarray(est.object_model.points)
     tables: dict[str, Table] = {}
+    given = ", the true centre given" if config.true_centre else ""
     for split, rs in per_split.items():
-        tables[f"table1_{split}"] = accuracy_table(rs, f"Table I ({split})")
-        tables[f"table2_{split}"] = keypoint_table(rs, f"Table II ({split})")
-        tables[f"table3_{split}"] = coarse_fine_table(rs, f"Table III ({split})")
+        tables[f"table1_{split}"] = accuracy_table(rs, f"Table I ({split}{given})")
+        tables[f"table2_{split}"] = keypoint_table(rs, f"Table II ({split}{given})")
+        tables[f"table3_{split}"] = coarse_fine_table(rs, f"Table III ({split}{given})")
     if len(per_split) > 1:
-        tables["table1_all"] = accuracy_table(all_results, "Table I (all splits)")
+        tables["table1_all"] = accuracy_table(all_results, f"Table I (all splits{given})")
     files: dict[str, Path] = {}
     md = "\n\n".join(t.to_markdown() for t in tables.values()) + "\n"
     atomic_write_text(out / "tables.md", md)

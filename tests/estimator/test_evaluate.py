@@ -233,3 +233,61 @@ def test_listed_pairs_of_real_frames_are_scored_where_the_object_moved_with_the_
     assert [(r.im_id, r.im_id_query) for r in ours] == good
     # the three listed pairs share images: one connected component, one resampling unit
     assert {r.group for r in ours} == {f"{metas[0].scene_id}/{ids[0]}"}
+
+
+def test_true_centre_gives_ours_the_ground_truth_centre(setup):
+    root, _ = setup
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), tiny_object()).eval()
+    seen: list = []
+
+    class Spy:  # ours, recording the centre the evaluation hands it
+        def encode_reference(self, view):
+            return est.encode_reference(view)
+
+        def estimate(self, ref, query, T_query_ref, *, center=None, rng=None):
+            seen.append(None if center is None else np.array(center))
+            return est.estimate(ref, query, T_query_ref, center=center)
+
+    for given in (False, True):
+        seen.clear()
+        cfg = EvalConfig(methods=("ours",), true_centre=given, max_pairs=2, progress=False)
+        run = evaluate_split(est, root / "test", cfg, methods={"ours": Spy()})
+        assert len(seen) == len(run.indices) == 2
+        for i, center, r in zip(run.indices, seen, run.results, strict=True):
+            T = np.asarray(run.pairs.pair(i).T_ref_obj)
+            truth = T[:3, :3] @ np.asarray(tiny_object().center) + T[:3, 3]
+            assert r.depth_m == pytest.approx(truth[2], abs=1e-9)
+            if given:
+                np.testing.assert_allclose(center, truth, atol=1e-9)
+            else:
+                assert center is None
+
+
+def test_true_centre_is_refused_for_the_baselines_and_titles_its_tables(setup, tmp_path):
+    with pytest.raises(ValueError, match="true_centre.*monocular"):
+        EvalConfig(methods=("ours", "monocular"), true_centre=True)
+    root, ckpt = setup
+    cfg = EvalConfig(methods=("ours",), true_centre=True, max_pairs=1, progress=False,
+                     num_hard_cases=0)  # fmt: skip
+    rep = run_evaluation([ckpt], [root / "test"], tmp_path, cfg, log=lambda s: None)
+    assert "the true centre given" in rep.tables["table1_test"].title
+    summary = json.loads((tmp_path / "results.json").read_text())
+    assert summary["eval_config"]["true_centre"] is True
+
+
+def test_the_script_runs_ours_alone_with_the_true_centre(setup, tmp_path, capsys):
+    from estimator.evaluation.config import TRUE_CENTRE_METHODS
+    from tests.scripts import load_script
+
+    root, ckpt = setup
+    evaluate = load_script("evaluate_estimator")
+    with pytest.raises(SystemExit):  # argparse's error, naming methods, before any loading
+        evaluate.main(["--checkpoint", str(ckpt), "--data", str(root / "test"), "--out",
+                       str(tmp_path), "--true-centre", "--methods", "monocular"])  # fmt: skip
+    assert "true_centre" in capsys.readouterr().err
+    evaluate.main(["--checkpoint", str(ckpt), "--data", str(root / "test"), "--out",
+                   str(tmp_path), "--true-centre", "--max-pairs", "1", "--hard-cases", "0",
+                   "--no-progress-bar"])  # fmt: skip
+    summary = json.loads((tmp_path / "results.json").read_text())
+    assert summary["eval_config"]["true_centre"] is True
+    assert tuple(summary["eval_config"]["methods"]) == TRUE_CENTRE_METHODS
