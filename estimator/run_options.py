@@ -34,7 +34,7 @@ def add_run_options(
 
     Args:
         parser: the script's parser.
-        localisation: add ``--localisation`` (reference | two-view).
+        localisation: add ``--localisation`` (reference | two-view | components).
         depth_hypotheses: add ``--depth-hypotheses FACTOR [FACTOR ...]``.
         localisation_scope: appended to ``--localisation``'s help where a script runs other
             methods beside the estimator, e.g. "ours and late fusion".
@@ -52,7 +52,8 @@ def add_run_options(
             default="reference",
             choices=LOCALISATIONS,
             help="which views pick the object's mask component (two-view: the one the query "
-            f"agrees with){_scope(localisation_scope)}",
+            "agrees with; components: each of the reference's most probable ones, the most "
+            f"confident estimate kept){_scope(localisation_scope)}",
         )
     if depth_hypotheses:
         parser.add_argument(

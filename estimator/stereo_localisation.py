@@ -39,6 +39,7 @@ from estimator.geometry import project, transform_points
 from estimator.roi import Region, RoiSpec, center_from_region
 
 __all__ = [
+    "COMPONENTS",
     "DEFAULT_SPEC",
     "LOCALISATIONS",
     "PIXEL_SIZE",
@@ -49,9 +50,16 @@ __all__ = [
     "pair_scores",
 ]
 
-LOCALISATIONS = ("reference", "two-view")
+LOCALISATIONS = ("reference", "two-view", "components")
 """Which views pick the object's mask component (``TwoViewEstimator.localisation``): the
-reference's most probable one, or the one both views agree on (this module)."""
+reference's most probable one, the one both views agree on (this module), or each of the
+reference's :data:`COMPONENTS` most probable ones in turn, the most confident estimate kept
+(``estimator.model.inference.component_references``)."""
+
+COMPONENTS = 3
+"""Components the ``"components"`` localisation tries, the most probable first. Set from a
+first look at the real development pairs with the shipped models (an ad hoc script): the
+confidence picked the same component of the first 3 as of the first 5 on all eight objects."""
 
 
 def check_localisation(localisation: str) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 from estimator.baselines.base import FeatureBaseline
 from estimator.baselines.pnp import late_fusion
 from estimator.imaging import check_rgb, check_same_camera
-from estimator.model.inference import recentre_with_query
+from estimator.model.inference import component_references, recentre_with_query
 from estimator.solver import GAMMA1, GAMMA2
 from estimator.types import Estimate, Reference, View
 
@@ -81,14 +81,29 @@ class LateFusionBaseline(FeatureBaseline):
                 f"got {query_rgb.shape}"
             )
         check_same_camera(query.K, K)
-        if getattr(self.estimator, "localisation", "reference") == "two-view":
-            ref = recentre_with_query(self.estimator, ref, query, T_query_ref)  # as ours does
+        mode = getattr(self.estimator, "localisation", "reference")
+        starts = [ref]
+        if mode == "two-view":
+            starts = [recentre_with_query(self.estimator, ref, query, T_query_ref)]  # as ours
+        elif mode == "components":
+            starts = component_references(self.estimator, ref)  # as ours: the most confident
+        best = None
+        for start in starts:
+            est = self._fuse(start, query, K, T_query_ref)
+            if est is not None and (best is None or est.confidence > best.confidence):
+                best = est
+        return self._not_found(ref, center) if best is None else best
+
+    def _fuse(
+        self, ref: Reference, query: View, K: np.ndarray, T_query_ref: np.ndarray
+    ) -> Estimate | None:
+        """The estimate from the reference cut as ``ref`` is; None where a step fails."""
         v_ref = self._vote(ref.features, K)
         if v_ref is None or not v_ref.found:
-            return self._not_found(ref, center)
+            return None
         v_query = self._vote(self.estimator.encode_query(ref, query, T_query_ref), K)
         if v_query is None or not v_query.found:
-            return self._not_found(ref, center)
+            return None
         res = late_fusion(
             v_ref.keypoints,
             v_query.keypoints,
@@ -100,7 +115,7 @@ class LateFusionBaseline(FeatureBaseline):
             self.gamma2,
         )
         if not res.found:
-            return self._not_found(ref, center)
+            return None
         conf = float(np.sqrt(v_ref.confidence.mean() * v_query.confidence.mean()))
         return Estimate(
             res.T_ref_obj, res.keypoints_ref, np.zeros(len(res.keypoints_ref)), conf, True

@@ -35,13 +35,20 @@ from estimator.imaging import (
     resize_with_K,
 )
 from estimator.model.records import EstimatorOutput, Localisation, RoiView
-from estimator.stereo_localisation import DEFAULT_SPEC, StereoSpec, fused_center, match_regions
+from estimator.stereo_localisation import (
+    COMPONENTS,
+    DEFAULT_SPEC,
+    StereoSpec,
+    fused_center,
+    match_regions,
+)
 from estimator.types import Estimate, Reference, View
 
 if TYPE_CHECKING:
     from estimator.model.network import TwoViewEstimator
 
 __all__ = [
+    "component_references",
     "confidence",
     "encode_query",
     "encode_reference",
@@ -228,6 +235,36 @@ def recentre_with_query(
     return _recut(model, ref, center)
 
 
+def component_references(
+    model: TwoViewEstimator, ref: Reference, limit: int = COMPONENTS
+) -> list[Reference]:
+    """The reference cut around each of its mask's most probable components.
+
+    The ``"components"`` localisation: on a cluttered real frame the most probable component
+    is often another object; the estimate runs from each of these and the most confident
+    one is kept (:func:`estimate_views`).
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference` (its crop's ``localisation`` is used).
+        limit: at most this many components (at least ``config.min_mask_pixels`` pixels
+            each), the most probable first.
+
+    Returns:
+        ``[ref, ...]``: ``ref`` itself first (cut around the most probable component), then
+        the reference re-cut around each further component's size-given centre
+        (``roi.center_from_region``); ``[ref]`` when it was cut around a given centre or
+        nothing was localised.
+    """
+    loc = None if ref.features is None else ref.features.localisation
+    if loc is None or loc.K is None:
+        return [ref]
+    min_px = model.config.min_mask_pixels
+    regions = [r for r in roi.mask_regions(loc.prob, limit=int(limit)) if r.pixels >= min_px]
+    centres = [roi.center_from_region(r, loc.K, model.roi_spec) for r in regions[1:]]
+    return [ref, *(_recut(model, ref, c) for c in centres)]
+
+
 def _recut(model: TwoViewEstimator, ref: Reference, center: np.ndarray) -> Reference:
     """The reference view cut again around ``center`` (3,), keeping its localisation."""
     rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
@@ -322,10 +359,12 @@ def estimate_views(
     number (``volume.build_fused_volume``). A query whose crop is undefined (the initial
     centre behind its camera) is left out; with none left the estimate is ``not_found``.
     Under ``model.localisation == "two-view"`` (and no ``center``) the first query picks the
-    reference's mask component and refines its depth (:func:`recentre_with_query`); with
+    reference's mask component and refines its depth (:func:`recentre_with_query`); under
+    ``"components"`` (and ``center`` None or the reference's own) the estimate runs from
+    each of the reference mask's most probable components (:func:`component_references`); with
     ``model.depth_hypotheses`` other than ``(1.0,)`` (and ``center`` None or the reference's
-    own) the estimate runs at each factor of the initial centre's depth and the most
-    confident one is returned (:mod:`estimator.depth_hypotheses`).
+    own) it runs at each factor of each initial centre's depth; the most confident estimate
+    is returned (:mod:`estimator.depth_hypotheses`).
 
     Args:
         model: the estimator.
@@ -368,24 +407,32 @@ def estimate_views(
             )
         poses.append(_check_pose(T, "T_query_ref" if len(queries) == 1 else f"T_query_refs[{i}]"))
     factors = model.depth_hypotheses
+    own = True  # the reference's own localised centre (None, or given as it is)
     if center is not None:
         center = check_point("center", center)
         if not np.allclose(center, ref.center_ref, atol=1e-9):
             ref = encode_reference(model, ref.view, center)
-            factors = (1.0,)  # another centre is used as it is
+            factors, own = (1.0,), False  # another centre is used as it is
     elif model.localisation == "two-view":
         ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
         return _not_found(model, ref.center_ref)
-    best = None  # estimator.depth_hypotheses: the most confident (raw), the first on a tie
-    for factor in factors:
-        at = ref if factor == 1.0 else _recut(model, ref, np.asarray(ref.center_ref) * factor)
-        if at.features is None:
-            continue
-        encoded = [(encode_query(model, at, q, T), T) for q, T in zip(queries, poses, strict=True)]
-        est = _estimate_raw(model, at, encoded)
-        if best is None or (est.found and (not best.found or est.confidence > best.confidence)):
-            best = est
+    starts = [ref]
+    if model.localisation == "components" and own:
+        starts = component_references(model, ref)
+    best = None  # the most confident (raw) over starts and depth factors, the first on a tie
+    for start in starts:
+        for factor in factors:
+            c = np.asarray(start.center_ref) * factor
+            at = start if factor == 1.0 else _recut(model, start, c)
+            if at.features is None:
+                continue
+            encoded = [
+                (encode_query(model, at, q, T), T) for q, T in zip(queries, poses, strict=True)
+            ]
+            est = _estimate_raw(model, at, encoded)
+            if best is None or (est.found and (not best.found or est.confidence > best.confidence)):
+                best = est
     if best is None:
         return _not_found(model, ref.center_ref)
     return best._replace(confidence=_calibrated(model, best.confidence)) if best.found else best

@@ -120,8 +120,10 @@ class TwoViewEstimator(nn.Module):
         """``"auto"``, ``"bf16"`` or ``"fp32"`` (a run-time setting, not saved with the weights)."""
         self.localisation = "reference"
         """Which views pick the object's mask component: ``"reference"`` (the most probable
-        one) or ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``);
-        a run-time setting (:meth:`set_localisation`), not saved with the weights."""
+        one), ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``)
+        or ``"components"`` (each of the most probable ones, the most confident estimate
+        kept, ``inference.component_references``); a run-time setting
+        (:meth:`set_localisation`), not saved with the weights."""
         self.depth_hypotheses = depth_hypotheses_lib.DEFAULT
         """Factors of the initial centre's depth to estimate at, the most confident kept
         (``estimator.depth_hypotheses``); a run-time setting (:meth:`set_depth_hypotheses`)."""
@@ -167,7 +169,7 @@ class TwoViewEstimator(nn.Module):
         return self
 
     def set_localisation(self, localisation: str) -> TwoViewEstimator:
-        """Pick the reference mask's component from ``"reference"`` or ``"two-view"``.
+        """Pick the reference mask's component: ``"reference"``, ``"two-view"`` or ``"components"``.
 
         Args:
             localisation: one of ``stereo_localisation.LOCALISATIONS`` (see :attr:`localisation`).

@@ -185,6 +185,87 @@ def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monk
     assert calls == [tiny]
 
 
+def test_components_localisation_keeps_the_most_confident_component(tiny, monkeypatch):
+    """Two blobs on the reference, the lookalike more probable: "components" estimates from
+    each (``component_references``: the most probable first) and keeps the most confident,
+    with depth hypotheses at each; "reference" and a given centre estimate from one."""
+    from estimator.types import Estimate
+
+    W, H = tiny.image_size
+    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
+    z = 0.6
+    target, lookalike = np.array([0.0, 0.0, z]), np.array([-0.12, 0.05, z])
+    uv_t, uv_l = (project(X[None], K_img)[0][0] for X in (target, lookalike))
+    radius = max(2, int(round(tiny.roi_spec.size_depth_factor * K_img[0, 0] * 0.1 / z / 2)))
+    prob = _blob_prob((W, H), [(uv_l, 0.95), (uv_t, 0.7)], radius)
+
+    def fake_localise(model, rgb, K_):
+        region = roi.mask_region(prob)
+        return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
+
+    monkeypatch.setattr(inference, "localise", fake_localise)
+    ref = inference.encode_reference(
+        tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, np.eye(4))
+    )
+    starts = inference.component_references(tiny, ref)
+    assert len(starts) == 2 and starts[0] is ref
+    uv = [project(np.asarray(r.center_ref)[None], K_img)[0][0] for r in starts]
+    assert np.linalg.norm(uv[0] - uv_l) < 1.0 and np.linalg.norm(uv[1] - uv_t) < 1.0
+    assert len(inference.component_references(tiny, ref, limit=1)) == 1
+
+    tried = []
+
+    def fake_raw(model, at, encoded):  # confident only where the crop is on the target
+        c = np.asarray(at.center_ref, np.float64)
+        tried.append(c)
+        on = np.linalg.norm(project(c[None], K_img)[0][0] - uv_t) < 1.0 and abs(c[2] - z) < 0.2
+        T = np.eye(4)
+        T[:3, 3] = c
+        kp = np.zeros((tiny.config.num_keypoints, 3))
+        return Estimate(T, kp, np.zeros(len(kp)), 0.9 if on else 0.1, True)
+
+    monkeypatch.setattr(inference, "_estimate_raw", fake_raw)
+    query = View(np.full((H, W, 3), 101, np.uint8), K_img, np.eye(4))
+    T = _pose(0.08)
+    est = tiny.set_localisation("components").estimate(ref, query, T)
+    assert len(tried) == 2 and np.allclose(est.T_ref_obj[:3, 3], starts[1].center_ref)
+    tried.clear()
+    tiny.set_depth_hypotheses((1.0, 1.25)).estimate(ref, query, T)
+    assert len(tried) == 4  # each component at each depth factor
+    tried.clear()
+    est = tiny.estimate(ref, query, T, center=np.asarray(ref.center_ref))  # its own: as None
+    assert len(tried) == 4
+    tried.clear()
+    tiny.set_depth_hypotheses((1.0,))
+    tiny.estimate(ref, query, T, center=target)  # another centre: used as it is
+    assert len(tried) == 1 and np.allclose(tried[0], target)
+    tried.clear()
+    est = tiny.set_localisation("reference").estimate(ref, query, T)
+    assert len(tried) == 1 and np.allclose(est.T_ref_obj[:3, 3], ref.center_ref)
+
+
+def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
+    import importlib
+
+    late_fusion = importlib.import_module("estimator.baselines.late_fusion")  # the module
+    calls = []
+    monkeypatch.setattr(
+        late_fusion, "component_references", lambda m, r: calls.append(m) or [r, r]
+    )  # fmt: skip
+    W, H = tiny.image_size
+    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
+    rgb = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    baseline = late_fusion.LateFusionBaseline(tiny)
+    ref = baseline.encode_reference(View(rgb, K_img, np.eye(4)))
+    query = View(rgb.copy(), K_img, np.eye(4))
+    one = baseline.estimate(ref, query, _pose(0.05))
+    assert calls == []
+    tiny.set_localisation("components")
+    two = baseline.estimate(ref, query, _pose(0.05))
+    assert calls == [tiny]
+    np.testing.assert_allclose(two.T_ref_obj, one.T_ref_obj)  # the same start twice
+
+
 def test_fused_center_trusts_the_triangulation_on_a_wide_baseline_and_the_size_on_a_short_one():
     from estimator.stereo_localisation import fused_center
 
