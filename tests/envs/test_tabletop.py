@@ -408,13 +408,14 @@ def test_bad_settings():
         TabletopEnv(localisation="both", **KW)
 
 
-def test_two_view_localisation_reaches_the_shipped_estimator():
+@pytest.mark.parametrize("localisation", ["two-view", "components"])
+def test_a_localisation_reaches_the_shipped_estimator(localisation):
     from tests.conftest import REPO
 
     ckpt = REPO / "checkpoints" / "estimator-mug.pt"
-    env = TabletopEnv(estimator=str(ckpt), localisation="two-view")
+    env = TabletopEnv(estimator=str(ckpt), localisation=localisation)
     try:
-        assert env.estimator.localisation == "two-view"
+        assert env.estimator.localisation == localisation
         env.reset(seed=3_200_000)
         _, reward, _, _, info = env.step(np.array([0.15, 0.0, 0.0], np.float32))
         assert np.isfinite(reward) and np.isfinite(info["add"])
