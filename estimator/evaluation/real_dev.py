@@ -12,8 +12,6 @@ the projection of the object's centre, in pixels at 160 x 120.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -27,7 +25,7 @@ from estimator.geometry import (
     scale_intrinsics,
     transform_points,
 )
-from estimator.model.inference import component_references, recentre_with_query
+from estimator.model.inference import estimate_with_start
 from estimator.types import View
 
 __all__ = ["LocalisationView", "RealPairResult", "evaluate_real_pairs", "silhouette"]
@@ -160,11 +158,8 @@ def evaluate_real_pairs(
         c_true = transform_points(m_ref.T_cam_obj, np.asarray(obj.center)[None])
         uv_true, _ = project(c_true, K_net)
         query_v = View(query.rgb, query.K, np.eye(4))
-        mode = getattr(estimator, "localisation", "reference")
-        if mode == "two-view":
-            enc = recentre_with_query(estimator, enc, query_v, T_qr)  # the component chosen
-        elif mode == "components":
-            enc = _most_confident_start(estimator, enc, query_v, T_qr)  # the component chosen
+        # one estimate in the estimator's own localisation; its start is the component kept
+        est, enc = estimate_with_start(estimator, enc, [query_v], [T_qr])
         centroid = None  # the chosen component's centroid (its centre projected), config pixels
         if enc.features is not None:
             centroid = project(np.asarray(enc.center_ref)[None], K_net)[0][0]
@@ -179,9 +174,6 @@ def evaluate_real_pairs(
             views.append(
                 LocalisationView(int(p["ref"]), small, loc.prob, sil, uv_true[0], centroid)
             )
-        # the centre given: the crop just chosen is used as it is (no second localisation)
-        with _localisation(estimator, "reference"):
-            est = estimator.estimate(enc, query_v, T_qr, center=enc.center_ref)
         err = scorer.error(est.T_ref_obj, m_ref.T_cam_obj)
         out.append(
             RealPairResult(
@@ -198,37 +190,3 @@ def evaluate_real_pairs(
             )  # fmt: skip
         )
     return out
-
-
-@contextmanager
-def _localisation(estimator: Any, mode: str) -> Iterator[None]:
-    """``estimator.localisation`` set to ``mode`` for the block (where it has one)."""
-    before = getattr(estimator, "localisation", None)
-    if before is None:
-        yield
-        return
-    estimator.localisation = mode
-    try:
-        yield
-    finally:
-        estimator.localisation = before
-
-
-def _most_confident_start(estimator: Any, enc: Any, query: View, T_query_ref: np.ndarray) -> Any:
-    """Of ``component_references(enc)``, the start whose estimate is the most confident.
-
-    What the ``"components"`` localisation keeps (``inference.estimate_views``: the first on a
-    tie), so that the centroid scored is the chosen component's.
-    """
-    best, best_conf = enc, -np.inf
-    calibration = estimator.confidence_calibration  # compared raw, as estimate_views does
-    estimator.confidence_calibration = None
-    try:
-        with _localisation(estimator, "reference"):
-            for start in component_references(estimator, enc):
-                est = estimator.estimate(start, query, T_query_ref, center=start.center_ref)
-                if est.found and est.confidence > best_conf:
-                    best, best_conf = start, est.confidence
-    finally:
-        estimator.confidence_calibration = calibration
-    return best

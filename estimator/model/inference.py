@@ -56,6 +56,7 @@ __all__ = [
     "estimate",
     "estimate_encoded",
     "estimate_views",
+    "estimate_with_start",
     "localise",
     "predict",
     "recentre_with_query",
@@ -383,6 +384,38 @@ def estimate_views(
             queries the model cannot fuse, or on ``queries`` and ``T_query_refs`` of
             different lengths.
     """
+    return estimate_with_start(model, ref, queries, T_query_refs, center)[0]
+
+
+def estimate_with_start(
+    model: TwoViewEstimator,
+    ref: Reference,
+    queries: Sequence[View],
+    T_query_refs: Sequence[np.ndarray],
+    center: np.ndarray | None = None,
+) -> tuple[Estimate, Reference]:
+    """:func:`estimate_views`, and the reference crop the returned estimate started from.
+
+    A tool that scores the localisation as well as the pose (``evaluation.real_dev``) reads
+    which mask component was kept without estimating again.
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference`.
+        queries: the query views, each of the reference image's size and ``K``.
+        T_query_refs: (4, 4) rigid reference-to-query camera transform per query, metres.
+        center: (3,) initial centre, reference camera, metres, or None (see
+            :func:`estimate_views`).
+
+    Returns:
+        ``(estimate, start)``: ``start`` is the ``Reference`` cut around the initial centre
+        the estimate ran from, before any depth factor: under ``"two-view"`` the component
+        the query agreed with, under ``"components"`` the most confident component, else
+        ``ref`` (or its re-cut around a given ``center``); ``ref`` when nothing was found.
+
+    Raises:
+        ValueError: as :func:`estimate_views`.
+    """
     if model.config.objective != "joint":
         raise ValueError(
             f"model: a {model.config.objective!r} network has no pose head; wrap it in "
@@ -416,11 +449,11 @@ def estimate_views(
     elif model.localisation == "two-view":
         ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
-        return _not_found(model, ref.center_ref)
+        return _not_found(model, ref.center_ref), ref
     starts = [ref]
     if model.localisation == "components" and own:
         starts = component_references(model, ref)
-    best = None  # the most confident (raw) over starts and depth factors, the first on a tie
+    best, kept = None, ref  # the most confident (raw) over starts and factors, first on a tie
     for start in starts:
         for factor in factors:
             c = np.asarray(start.center_ref) * factor
@@ -432,10 +465,12 @@ def estimate_views(
             ]
             est = _estimate_raw(model, at, encoded)
             if best is None or (est.found and (not best.found or est.confidence > best.confidence)):
-                best = est
+                best, kept = est, start
     if best is None:
-        return _not_found(model, ref.center_ref)
-    return best._replace(confidence=_calibrated(model, best.confidence)) if best.found else best
+        return _not_found(model, ref.center_ref), ref
+    if best.found:
+        best = best._replace(confidence=_calibrated(model, best.confidence))
+    return best, kept
 
 
 def estimate_encoded(

@@ -291,3 +291,39 @@ def test_the_script_runs_ours_alone_with_the_true_centre(setup, tmp_path, capsys
     summary = json.loads((tmp_path / "results.json").read_text())
     assert summary["eval_config"]["true_centre"] is True
     assert tuple(summary["eval_config"]["methods"]) == TRUE_CENTRE_METHODS
+
+
+def test_real_pairs_score_the_centroid_of_the_start_the_estimate_kept(setup, tmp_path, monkeypatch):
+    """``evaluate_real_pairs`` estimates once a pair (``estimate_with_start``) and scores the
+    centroid of the start that estimate kept (the component chosen), not the first one."""
+    import shutil
+
+    from estimator.evaluation import real_dev
+    from estimator.geometry import relative_pose
+    from estimator.model import inference
+
+    root, _ = setup
+    split = tmp_path / "real_dev"
+    shutil.copytree(root / "test", split)
+    scene = bop.list_scene_dirs(split)[0]
+    metas = bop.read_scene_meta(scene)
+    pairs = [{"ref": metas[0].im_id, "query": metas[1].im_id,
+              "T_query_ref": relative_pose(metas[1].T_cam_obj, metas[0].T_cam_obj).tolist(),
+              "baseline_m": 0.1}]  # fmt: skip
+    (scene / "pairs.json").write_text(json.dumps(pairs))
+    est = TwoViewEstimator(EstimatorConfig.preset("tiny"), tiny_object()).eval()
+    obj = tiny_object()
+    T = np.asarray(metas[0].T_cam_obj)
+    truth = T[:3, :3] @ np.asarray(obj.center) + T[:3, 3]
+    calls = []
+
+    def kept_at_truth(model, ref, queries, T_query_refs, center=None):
+        calls.append(center)
+        start = inference.encode_reference(model, ref.view, truth * 1.05)  # along its ray
+        return model.estimate(start, queries[0], T_query_refs[0], center=start.center_ref), start
+
+    monkeypatch.setattr(real_dev, "estimate_with_start", kept_at_truth)
+    (res,) = real_dev.evaluate_real_pairs(est, scene, obj)
+    assert calls == [None]  # one estimate, in the estimator's own localisation
+    assert res.center_px == pytest.approx(0.0, abs=1e-6)  # on the true centre's ray
+    assert res.center_depth_err_m == pytest.approx(0.05 * truth[2], abs=1e-9)

@@ -230,6 +230,10 @@ def test_components_localisation_keeps_the_most_confident_component(tiny, monkey
     est = tiny.set_localisation("components").estimate(ref, query, T)
     assert len(tried) == 2 and np.allclose(est.T_ref_obj[:3, 3], starts[1].center_ref)
     tried.clear()
+    kept_est, kept = inference.estimate_with_start(tiny, ref, [query], [T])
+    assert np.allclose(kept.center_ref, starts[1].center_ref) and len(tried) == 2
+    assert np.allclose(kept_est.T_ref_obj, est.T_ref_obj)
+    tried.clear()
     tiny.set_depth_hypotheses((1.0, 1.25)).estimate(ref, query, T)
     assert len(tried) == 4  # each component at each depth factor
     tried.clear()
@@ -287,28 +291,3 @@ def test_fused_center_trusts_the_triangulation_on_a_wide_baseline_and_the_size_o
     i, j = match_regions([ref], [_region(X, 500.0, wide)], K, K, wide, SPEC, (320, 240))
     assert (i, j) == (0, 0)
     assert match_regions([ref], [], K, K, wide, SPEC, (320, 240)) == (0, None)
-
-
-def test_real_dev_scores_the_component_the_components_localisation_keeps(monkeypatch):
-    """``evaluate_real_dev``'s centroid under "components" is the kept component's: the most
-    confident (raw, the first on a tie), the estimator's settings restored afterwards."""
-    from types import SimpleNamespace
-
-    from estimator.evaluation import real_dev
-
-    starts = [SimpleNamespace(center_ref=np.array([x, 0.0, 1.0])) for x in (0.0, 0.1, 0.2)]
-    monkeypatch.setattr(real_dev, "component_references", lambda est, enc: starts)
-    confidence = {0.0: 0.2, 0.1: 0.7, 0.2: 0.7}
-
-    class Fake:
-        localisation = "components"
-        confidence_calibration = "calibration"
-
-        def estimate(self, start, query, T_query_ref, center=None):
-            assert self.localisation == "reference" and self.confidence_calibration is None
-            assert center is start.center_ref
-            return SimpleNamespace(found=True, confidence=confidence[float(center[0])])
-
-    fake = Fake()
-    assert real_dev._most_confident_start(fake, starts[0], None, np.eye(4)) is starts[1]
-    assert fake.localisation == "components" and fake.confidence_calibration == "calibration"
