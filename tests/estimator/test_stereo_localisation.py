@@ -164,6 +164,16 @@ def test_two_view_estimator_recuts_the_reference_on_the_component_the_query_agre
         tiny.set_localisation("both")
 
 
+def _late_fusion_views(late_fusion, tiny):
+    """The late-fusion baseline over ``tiny``, a reference it encoded and a query view."""
+    W, H = tiny.image_size
+    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
+    rgb = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
+    baseline = late_fusion.LateFusionBaseline(tiny)
+    ref = baseline.encode_reference(View(rgb, K_img, np.eye(4)))
+    return baseline, ref, View(rgb.copy(), K_img, np.eye(4))
+
+
 def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monkeypatch):
     import importlib
 
@@ -172,12 +182,7 @@ def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monk
     monkeypatch.setattr(
         late_fusion, "recentre_with_query", lambda m, r, q, T: calls.append(m) or r
     )  # fmt: skip
-    W, H = tiny.image_size
-    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
-    rgb = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
-    baseline = late_fusion.LateFusionBaseline(tiny)
-    ref = baseline.encode_reference(View(rgb, K_img, np.eye(4)))
-    query = View(rgb.copy(), K_img, np.eye(4))
+    baseline, ref, query = _late_fusion_views(late_fusion, tiny)
     baseline.estimate(ref, query, _pose(0.05))
     assert calls == []  # "reference": the reference's own component
     tiny.set_localisation("two-view")
@@ -256,12 +261,7 @@ def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     monkeypatch.setattr(
         late_fusion, "component_references", lambda m, r: calls.append(m) or [r, r]
     )  # fmt: skip
-    W, H = tiny.image_size
-    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
-    rgb = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
-    baseline = late_fusion.LateFusionBaseline(tiny)
-    ref = baseline.encode_reference(View(rgb, K_img, np.eye(4)))
-    query = View(rgb.copy(), K_img, np.eye(4))
+    baseline, ref, query = _late_fusion_views(late_fusion, tiny)
     one = baseline.estimate(ref, query, _pose(0.05))
     assert calls == []
     tiny.set_localisation("components")
