@@ -269,11 +269,13 @@ def run_evaluation(
                 f"checkpoint: no checkpoint for the objects of {d} (obj_ids {sorted(ids)}); "
                 f"the checkpoints are for {names}"
             )
+        # one table per folder, every object of it in it; the parent's name where two
+        # folders share a name (data/a/test, data/b/test)
+        key = d.name if d.name not in per_split else f"{d.parent.name}/{d.name}"
         for oid in match:
             est, _ = estimators[oid]
             pvnet = pvnets[oid][0] if oid in pvnets else None
             res, pairs, idx = evaluate_split(est, d, config, pvnet=pvnet)
-            key = d.name if d.name not in per_split else f"{d.parent.name}/{d.name}"
             pair_counts[f"{key} obj {oid}"] = {
                 "indexed": len(pairs), "evaluated": len(idx), "listed": pairs.listed,
                 "left_out_by_motion_check": pairs.num_disagreeing,

@@ -327,3 +327,41 @@ def test_real_pairs_score_the_centroid_of_the_start_the_estimate_kept(setup, tmp
     assert calls == [None]  # one estimate, in the estimator's own localisation
     assert res.center_px == pytest.approx(0.0, abs=1e-6)  # on the true centre's ray
     assert res.center_depth_err_m == pytest.approx(0.05 * truth[2], abs=1e-9)
+
+
+def test_a_folder_of_two_objects_gives_one_table_with_both(setup, tmp_path):
+    """Two objects annotated in one split folder (LM-O's real frames): one Table I for the
+    folder with a row per object, not the first object's table and the others' apart."""
+    import shutil
+
+    from estimator.objects import ObjectModel
+
+    root, ckpt = setup
+    data = tmp_path / "two"
+    shutil.copytree(root / "test", data / "test")
+    shutil.copytree(root / "models", data / "models")
+    other = OBJ_ID + 1
+    shutil.copy(data / "models" / f"obj_{OBJ_ID:06d}.ply", data / "models" / f"obj_{other:06d}.ply")
+    info = json.loads((data / "models" / "models_info.json").read_text())
+    info[str(other)] = dict(info[str(OBJ_ID)], name="tinybox2")
+    (data / "models" / "models_info.json").write_text(json.dumps(info))
+    scene = bop.list_scene_dirs(data / "test")[0]
+    for name in ("scene_gt.json", "scene_gt_info.json"):  # the same box again, as obj 4
+        d = json.loads((scene / name).read_text())
+        for im, entries in d.items():
+            twin = dict(entries[0], obj_id=other) if name == "scene_gt.json" else entries[0]
+            d[im] = [*entries, twin]
+        (scene / name).write_text(json.dumps(d))
+    for sub in ("mask", "mask_visib"):
+        for f in sorted((scene / sub).glob("*_000000.png")):
+            shutil.copy(f, f.with_name(f.name.replace("_000000", "_000001")))
+    box = tiny_object()
+    twin = ObjectModel.from_mesh(box.mesh, name="tinybox2", obj_id=other)
+    ckpt2 = tmp_path / "est2.pt"
+    TwoViewEstimator(EstimatorConfig.preset("tiny"), twin).eval().save(ckpt2)
+    cfg = EvalConfig(methods=("ours",), max_pairs=1, num_hard_cases=0, progress=False)
+    rep = run_evaluation([ckpt, ckpt2], [data / "test"], tmp_path / "out", cfg, log=lambda s: None)
+    assert [k for k in rep.tables if k.startswith("table1_")] == ["table1_test"]
+    objects = [r[0] for r in rep.tables["table1_test"].rows]
+    assert len(objects) == 3 and objects[-1] == "average"
+    assert {r.obj_id for r in rep.results} == {OBJ_ID, other}
