@@ -120,7 +120,7 @@ def evaluate_real_pairs(
     """Score a two-view estimator on the real pairs of one scene folder.
 
     Args:
-        estimator: a ``TwoViewEstimator`` (``localise`` and the protocol are used).
+        estimator: a ``TwoViewEstimator`` (its ``localise`` and ``inference.estimate_with_start``).
         scene_dir: a BOP scene folder with ``pairs.json``.
         obj: the ``ObjectModel`` (its ``obj_id`` selects the ground truth).
         agree_m: a pair counts for the object where its own motion agrees within this.
