@@ -12,7 +12,9 @@ held-out ``test`` (40, paper trajectories only) and ``test_occluded`` (60, seed 
 Each is ``scripts/render_dataset.py`` (resumable scene by scene; ~6.5 min for all five at
 320x240 on a 2-core CPU). ``--scene-config`` renders them with other scene settings (e.g.
 ``configs/scene_realism.yaml``); ``--distance LO HI`` draws every split's cameras at another
-range of distances (e.g. ``0.5 1.5``, LM-O's real frames are 0.75-1.44 m away).
+range of distances (e.g. ``0.5 1.5``, LM-O's real frames are 0.75-1.44 m away);
+``--image-fraction 1`` puts the object's centre anywhere up to the image's border (the real
+LM-O eggbox sits at the right edge).
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ SPLITS = {
 DEFAULT_DISTANCE = ViewpointConfig().distance_m
 """The cameras' distances without ``--distance`` (``envs.viewpoints``), metres."""
 
+DEFAULT_IMAGE_FRACTION = ViewpointConfig().image_fraction
+"""The central fraction of the image the object's centre lands in without ``--image-fraction``."""
+
 
 def commands(
     obj: str,
@@ -45,14 +50,24 @@ def commands(
     splits=tuple(SPLITS),
     scene_config: str | None = None,
     distance: tuple[float, float] | None = None,
+    image_fraction: float | None = None,
 ):
-    """The ``render_dataset.py`` command of each split; ``distance`` = (low, high) metres."""
+    """The ``render_dataset.py`` command of each split.
+
+    ``distance`` = (low, high) metres; ``image_fraction``: the object's centre anywhere in
+    this central fraction of the image's width and height (``envs.viewpoints``; 1: up to the
+    border, the object partly cut off there).
+    """
     extra = ["--scene-config", scene_config] if scene_config else []
     if distance is not None:
         lo, hi = distance
         if not 0 < lo <= hi:
             raise ValueError(f"distance: expected 0 < low <= high metres, got {distance}")
         extra += ["--distance", repr(float(lo)), repr(float(hi))]
+    if image_fraction is not None:
+        if not 0 <= image_fraction <= 1:
+            raise ValueError(f"image-fraction: expected a value in [0, 1], got {image_fraction}")
+        extra += ["--image-fraction", repr(float(image_fraction))]
     return [
         [sys.executable, "scripts/render_dataset.py", "--out", out, "--object", obj,
          "--split", s, *SPLITS[s], *extra]
@@ -74,9 +89,17 @@ def main(argv: list[str] | None = None) -> int:
         metavar=("LO", "HI"),
         help="camera distances of every split, metres (default {} {})".format(*DEFAULT_DISTANCE),
     )
+    p.add_argument(
+        "--image-fraction",
+        type=float,
+        default=None,
+        metavar="F",
+        help="the object's centre anywhere in this central fraction of the image "
+        f"(default {DEFAULT_IMAGE_FRACTION}; 1: up to the border)",
+    )
     a = p.parse_args(argv)
     try:
-        cmds = commands(a.object, a.out, a.splits, a.scene_config, a.distance)
+        cmds = commands(a.object, a.out, a.splits, a.scene_config, a.distance, a.image_fraction)
     except ValueError as e:
         p.error(f"--{e}")
     for cmd in cmds:

@@ -236,3 +236,15 @@ def test_render_wild_passes_the_camera_distance_to_every_split():
         rw.commands("lmo:11", "data/x", ("train",), distance=(1.5, 0.5))
     with pytest.raises(SystemExit):
         rw.main(["--object", "lmo:11", "--out", "data/x", "--distance", "0", "1"])
+
+
+def test_render_wild_passes_the_image_fraction_to_every_split():
+    rw = load_script("render_wild")
+    cmds = rw.commands("lmo:10", "data/x", ("train", "val"), image_fraction=1.0)
+    for cmd in cmds:
+        assert cmd[cmd.index("--image-fraction") + 1] == "1.0"
+    assert all("--image-fraction" not in c for c in rw.commands("lmo:10", "data/x", ("train",)))
+    with pytest.raises(ValueError, match="image-fraction"):
+        rw.commands("lmo:10", "data/x", ("train",), image_fraction=1.5)
+    with pytest.raises(SystemExit):
+        rw.main(["--object", "lmo:10", "--out", "data/x", "--image-fraction", "-0.1"])
