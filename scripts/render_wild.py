@@ -65,8 +65,10 @@ def commands(
             raise ValueError(f"distance: expected 0 < low <= high metres, got {distance}")
         extra += ["--distance", repr(float(lo)), repr(float(hi))]
     if image_fraction is not None:
-        if not 0 <= image_fraction <= 1:
-            raise ValueError(f"image-fraction: expected a value in [0, 1], got {image_fraction}")
+        try:  # the sampler's own bounds, before any split is rendered
+            ViewpointConfig(image_fraction=image_fraction)
+        except ValueError as e:  # "image_fraction: expected ..." named as the flag
+            raise ValueError(f"image-fraction: {str(e).split(': ', 1)[1]}") from e
         extra += ["--image-fraction", repr(float(image_fraction))]
     return [
         [sys.executable, "scripts/render_dataset.py", "--out", out, "--object", obj,
