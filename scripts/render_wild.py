@@ -44,6 +44,17 @@ DEFAULT_IMAGE_FRACTION = ViewpointConfig().image_fraction
 """The central fraction of the image the object's centre lands in without ``--image-fraction``."""
 
 
+def _checked(flag: str, **fields) -> ViewpointConfig:
+    """``ViewpointConfig(**fields)``, the sampler's own bounds, before any split is rendered.
+
+    Its error ("distance_m: expected ...") names the command-line ``flag`` instead.
+    """
+    try:
+        return ViewpointConfig(**fields)
+    except ValueError as e:
+        raise ValueError(f"{flag}: {str(e).split(': ', 1)[1]}") from e
+
+
 def commands(
     obj: str,
     out: str,
@@ -60,15 +71,10 @@ def commands(
     """
     extra = ["--scene-config", scene_config] if scene_config else []
     if distance is not None:
-        lo, hi = distance
-        if not 0 < lo <= hi:
-            raise ValueError(f"distance: expected 0 < low <= high metres, got {distance}")
-        extra += ["--distance", repr(float(lo)), repr(float(hi))]
+        lo, hi = _checked("distance", distance_m=distance).distance_m
+        extra += ["--distance", repr(lo), repr(hi)]
     if image_fraction is not None:
-        try:  # the sampler's own bounds, before any split is rendered
-            ViewpointConfig(image_fraction=image_fraction)
-        except ValueError as e:  # "image_fraction: expected ..." named as the flag
-            raise ValueError(f"image-fraction: {str(e).split(': ', 1)[1]}") from e
+        _checked("image-fraction", image_fraction=image_fraction)
         extra += ["--image-fraction", repr(float(image_fraction))]
     return [
         [sys.executable, "scripts/render_dataset.py", "--out", out, "--object", obj,

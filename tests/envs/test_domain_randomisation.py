@@ -232,8 +232,9 @@ def test_render_wild_passes_the_camera_distance_to_every_split():
         i = cmd.index("--distance")
         assert cmd[i + 1 : i + 3] == ["0.5", "1.5"]
     assert all("--distance" not in c for c in rw.commands("lmo:11", "data/x", ("train",)))
-    with pytest.raises(ValueError, match="distance"):
-        rw.commands("lmo:11", "data/x", ("train",), distance=(1.5, 0.5))
+    for bad in [(1.5, 0.5), (0.5, float("inf")), (float("nan"), 1.0), (0.0, 1.0)]:
+        with pytest.raises(ValueError, match="^distance: expected"):
+            rw.commands("lmo:11", "data/x", ("train",), distance=bad)
     with pytest.raises(SystemExit):
         rw.main(["--object", "lmo:11", "--out", "data/x", "--distance", "0", "1"])
 
