@@ -1,8 +1,8 @@
 # The realism recipe (issue 16; opt-in, not shipped) for the LM-O eggbox (obj_id 10): EfficientNet-Lite0's
 # first stages frozen (ImageNet weights, estimator.backbones), trained 3000 steps on renders with every
-# scene setting of configs/scene_realism.yaml and the `sensor` augmentation. Measured on six objects in
+# scene setting of configs/scene_realism.yaml and the `sensor` augmentation. Measured on all eight objects in
 # docs/results/real-frames.md ("The realism recipe on three objects", "Five objects on the realism
-# recipe", "The driller, the sixth on the recipe"); the can and the cat not yet.
+# recipe", "The driller, the sixth on the recipe", "All eight on the realism recipe").
 #
 # Data (rendered once, ~8 min on a 2-core CPU; resumable scene by scene):
 #   .venv/bin/python scripts/render_wild.py --object lmo:10 --out data/lmo-eggbox-wild-realism --splits train train_occluded val --scene-config configs/scene_realism.yaml
