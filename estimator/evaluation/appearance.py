@@ -68,7 +68,7 @@ def visible_pixels(
         obj: the ``ObjectModel`` (``obj_id`` selects the ground truth, ``mesh`` in metres).
         occluders: the other annotated objects' models, used where a view has no
             ``mask_visib``: their silhouettes are removed where they are nearer the camera
-            (their centres' depths).
+            (the depths of the models' origins, their centres in BOP models).
         erode_px: pixels eroded from each mask (>= 0).
         max_views: stop after this many views (None: all).
 
@@ -109,7 +109,9 @@ def visible_pixels(
 def _metas_of(scene: str | Path, obj_id: int) -> dict[int, bop.ViewMeta]:
     try:
         metas = bop.read_scene_meta(scene, int(obj_id))
-    except ValueError:  # not in this scene
+    except bop.BopFormatError:
+        raise
+    except ValueError:  # the object is not annotated in this scene
         return {}
     return {m.im_id: m for m in metas if m.T_cam_obj is not None}
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from estimator import bop
 from estimator.evaluation.appearance import summarise, visible_pixels
 from estimator.evaluation.real_dev import silhouette
 from estimator.objects import ObjectModel
@@ -99,6 +100,10 @@ def test_appearance_refuses_bad_arguments(tmp_path):
         visible_pixels([tmp_path], obj, max_views=0)
     with pytest.raises(ValueError, match="pixels: expected at least one view"):
         summarise([np.zeros((0, 3), np.uint8)])
+    scene = _scene(tmp_path / "000000", obj, _box(2, 0.06), _pose(0, 0.5), _pose(0.5, 0.3))
+    (scene / "scene_gt.json").write_text(json.dumps({"0": "not a list"}))
+    with pytest.raises(bop.BopFormatError, match="expected a list"):  # not skipped as absent
+        visible_pixels([scene], obj)
 
 
 REAL_DEV = LMO / "real_dev"
