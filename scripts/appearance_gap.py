@@ -19,15 +19,19 @@ from pathlib import Path
 from envs.objects import resolve_object
 from estimator import bop
 from estimator.evaluation.appearance import SATURATED, summarise, visible_pixels
+from estimator.objects import LMO_NAMES, default_lmo_dir
 
-REAL_DEV = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo" / "real_dev"
-LMO_IDS = (1, 5, 6, 8, 9, 10, 11, 12)
+LMO = default_lmo_dir()
 
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--objects", nargs="+", default=[f"lmo:{i}" for i in LMO_IDS])
-    p.add_argument("--real", default=str(REAL_DEV), help="real BOP split or scene folder")
+    p.add_argument("--objects", nargs="+", default=[f"lmo:{i}" for i in LMO_NAMES])
+    p.add_argument(
+        "--real",
+        default=None if LMO is None else str(LMO / "real_dev"),
+        help="real BOP split or scene folder (default: the LM-O development frames)",
+    )
     p.add_argument("--rendered", nargs="*", default=[], help="rendered split folders")
     p.add_argument("--max-views", type=int, default=300, help="views read per source")
     p.add_argument("--erode", type=int, default=2, help="pixels eroded from each mask")
@@ -36,10 +40,12 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--max-views: expected >= 1, got {a.max_views}")
     if a.erode < 0:
         p.error(f"--erode: expected >= 0, got {a.erode}")
+    if a.real is None:
+        p.error("--real: the LM-O data (../shared/data/lmo) is not found; name the real frames")
     try:
         real = bop.list_scene_dirs(a.real)
         objs = [resolve_object(o) for o in a.objects]
-        occluders = [resolve_object(f"lmo:{i}") for i in LMO_IDS]
+        occluders = [resolve_object(f"lmo:{i}") for i in LMO_NAMES]
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(str(e)) from None
     print(
@@ -49,13 +55,13 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|---|---|---|")
     for obj in objs:
         others = [o for o in occluders if o.obj_id != obj.obj_id]
-        sources = [("real", real, a.max_views)]
+        sources = [("real", real)]
         for pattern in a.rendered:
             folder = Path(pattern.format(name=obj.name))
             if folder.is_dir():
-                sources.append((str(folder), bop.list_scene_dirs(folder), a.max_views))
-        for label, scenes, max_views in sources:
-            pixels = visible_pixels(scenes, obj, others, a.erode, max_views)
+                sources.append((str(folder), bop.list_scene_dirs(folder)))
+        for label, scenes in sources:
+            pixels = visible_pixels(scenes, obj, others, a.erode, a.max_views)
             if not pixels:
                 print(f"| {obj.name} | {label} | 0 | 0 | - | - | - | - |")
                 continue
