@@ -61,6 +61,17 @@ from estimator.training.validation import ValResult, validate
 __all__ = ["TrainResult", "lr_factor", "train"]
 
 
+def kept_mean_add(ckpt: dict) -> float:
+    """The best validation's mean ADD(-S) a checkpoint kept; ``inf`` where there is none.
+
+    Checkpoints from before the tie-breaker lack it, and those written before
+    ``validation.mean_found`` may hold NaN (a plain mean over pairs one of which had no
+    pose): NaN never compares as better, so it would freeze the best checkpoint on resume.
+    """
+    kept = float(ckpt.get("best_mean_add", math.inf))
+    return math.inf if math.isnan(kept) else kept
+
+
 def is_better(accuracy: float, mean_add: float, best: float, best_add: float) -> bool:
     """Whether a validation beats the best so far.
 
@@ -239,7 +250,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
             float(ckpt["best_metric"]),
             int(ckpt["best_step"]),
         )
-        best_add = float(ckpt.get("best_mean_add", math.inf))  # absent before it was kept
+        best_add = kept_mean_add(ckpt)
         restore_rng_state(ckpt["rng"])  # rank 0's states
         if distributed:  # distinct augmentation streams per rank after the restore
             torch.manual_seed(cfg.seed + 1 + rank + 7919 * step)

@@ -17,7 +17,7 @@ from estimator import metrics
 from estimator.model import TwoViewEstimator
 from estimator.training.inputs import batch_to_model
 
-__all__ = ["ValResult", "validate"]
+__all__ = ["ValResult", "mean_found", "validate"]
 
 
 class ValResult(NamedTuple):
@@ -26,7 +26,8 @@ class ValResult(NamedTuple):
     Attributes:
         accuracy: fraction of pairs with ADD(-S) < 0.1 d (coarse + fine).
         accuracy_coarse: the same for the coarse level alone.
-        mean_add: mean ADD(-S), metres.
+        mean_add: mean ADD(-S) of the pairs with a pose, metres (``inf`` where none has one;
+            :func:`mean_found`).
         losses: mean of every loss term.
         num_pairs: pairs evaluated.
     """
@@ -36,6 +37,24 @@ class ValResult(NamedTuple):
     mean_add: float
     losses: dict[str, float]
     num_pairs: int
+
+
+def mean_found(errors: np.ndarray) -> float:
+    """Mean of the finite errors (the pairs with a pose); ``inf`` where none is finite.
+
+    A pair without a pose is scored ``inf``; a plain mean would then be ``inf`` (or NaN) for
+    every run that misses a pair, and the checkpoint ties it breaks would never break.
+
+    Args:
+        errors: (N,) ADD(-S) errors, metres; ``inf`` where a pair has no pose.
+
+    Example:
+        >>> mean_found(np.array([0.5, np.inf, 1.5])), mean_found(np.array([np.inf]))
+        (1.0, inf)
+    """
+    e = np.asarray(errors, np.float64)
+    found = np.isfinite(e)
+    return float(e[found].mean()) if found.any() else float("inf")
 
 
 def _pvnet_poses(model: TwoViewEstimator, out) -> np.ndarray:
@@ -111,9 +130,7 @@ def validate(
     return ValResult(
         float(np.mean(metrics.add_success(e, model.diameter, k))),
         float(np.mean(metrics.add_success(ec, model.diameter, k))),
-        float(np.mean(np.where(np.isfinite(e), e, np.nan)))
-        if np.isfinite(e).any()
-        else float("inf"),
+        mean_found(e),
         {name: v / n_batches for name, v in sums.items()},
         len(errs),
     )

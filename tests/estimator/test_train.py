@@ -328,3 +328,22 @@ def test_checkpoint_selection_breaks_accuracy_ties_by_mean_add():
     assert is_better(0.2, 0.9, 0.1, 0.01) and not is_better(0.1, 0.01, 0.2, 0.9)
     assert is_better(0.0, 0.3, -1.0, float("inf"))  # the first validation
     assert not is_better(float("nan"), 0.1, -1.0, float("inf"))
+
+
+def test_validation_mean_add_is_over_the_pairs_with_a_pose():
+    """A pair without a pose (inf) must not turn the tie-breaking mean into inf or NaN."""
+    from estimator.training.loop import is_better
+    from estimator.training.validation import mean_found
+
+    assert mean_found(np.array([0.02, np.inf, 0.04])) == pytest.approx(0.03)
+    assert mean_found(np.array([np.inf, np.inf])) == float("inf")
+    assert mean_found(np.array([0.01])) == pytest.approx(0.01)
+    # two runs at 0 % that both miss pairs: the one closer on the rest is kept
+    near, far = mean_found(np.array([0.05, np.inf])), mean_found(np.array([0.09, np.inf]))
+    assert is_better(0.0, near, 0.0, far) and not is_better(0.0, far, 0.0, near)
+    # a checkpoint that kept NaN (written before mean_found) or nothing resumes without a tie
+    from estimator.training.loop import kept_mean_add
+
+    assert kept_mean_add({"best_mean_add": float("nan")}) == float("inf")
+    assert kept_mean_add({}) == float("inf") and kept_mean_add({"best_mean_add": 0.2}) == 0.2
+    assert is_better(0.0, near, 0.0, kept_mean_add({"best_mean_add": float("nan")}))
