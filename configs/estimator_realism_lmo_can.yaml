@@ -10,37 +10,8 @@
 #   .venv/bin/python scripts/train_estimator.py --config configs/estimator_realism_lmo_can.yaml [--resume]
 # Evaluate on the real pairs as measured (two-view localisation, five depth hypotheses):
 #   .venv/bin/python scripts/evaluate_estimator.py --checkpoint runs/estimator-lite-realism-lmo-can/estimator.pt --data ../shared/data/lmo/real_dev --localisation two-view --depth-hypotheses 0.5 0.7 1.0 1.4 2.0 --methods ours
+base: base/estimator_realism_lmo.yaml    # the recipe's every other setting
 data: [data/lmo-can-wild-realism/train, data/lmo-can-wild-realism/train_occluded]
 val_data: [data/lmo-can-wild-realism/val]     # its own realism split
-val_scenes: 0
-val_max_pairs: 180      # 20 held-out scenes x 9 pairs (32 pairs picked bad checkpoints, issue 19)
-models_dir: ""          # data/lmo-can-wild-realism/models
 obj_id: 5
-preset: fast
-# the fast preset (coarse 16^3 at 3 cm, fine 16^3 over 1.5 d); prior_depth = the training pairs'
-# mean object depth and size_depth_factor (initial depth from the mask's size) are calibrated
-# on the training data.
-estimator: {coarse_shape: [16, 16, 16], coarse_spacing: 0.03, feature_encoder: efficientnet_lite0}
-steps: 3000
-batch_size: 4
-lr: 0.001
-weight_decay: 0.0001
-warmup_steps: 100
-min_lr_ratio: 0.05
-grad_clip: 5.0
-roi: true               # crops around the object, the initial centre drawn as at test time
-roi_shift: 0.15
-roi_depth_scale: [0.8, 1.25]
-val_every: 500
-ckpt_every: 100
-log_every: 10
 out_dir: runs/estimator-lite-realism-lmo-can
-seed: 0
-num_workers: 0
-augment: true
-augment_config: {channel_gain: 0.15, gamma: 0.2, motion_blur_prob: 0.2, jpeg_prob: 0.3}  # the sensor row
-skip_bad: false
-threads: 1
-device: auto
-precision: auto         # bf16 where the CPU/GPU has bf16 units
-progress: true

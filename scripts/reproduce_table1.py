@@ -31,10 +31,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import yaml
-
 from estimator.evaluation.ablation import run_queue
 from estimator.stereo_localisation import LOCALISATIONS
+from estimator.training.config import read_config_mapping
 
 OBJECTS: dict[str, tuple[str, str]] = {
     "mug": ("mug", ""),
@@ -63,7 +62,7 @@ def _model(kind: str, name: str) -> tuple[Path, list[str]]:
     """(the model file to use, the training command or [] when it is shipped)."""
     config = Path(f"configs/{kind}_fast{OBJECTS[name][1]}.yaml")
     shipped = Path(f"checkpoints/{kind}-{_file_stem(name)}.pt")
-    out_dir = Path(yaml.safe_load(config.read_text())["out_dir"])
+    out_dir = Path(read_config_mapping(config)["out_dir"])
     cmd = [sys.executable, "scripts/train_estimator.py", "--config", str(config)]
     if (out_dir / "last.pt").exists():
         cmd.append("--resume")

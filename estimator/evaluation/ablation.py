@@ -68,12 +68,12 @@ def train_command(config: str | os.PathLike, run_dir: Path, *changes: Mapping) -
         ``[python, train_estimator.py, --config, config, (--resume), key=value ...]``, each value
         JSON (which YAML reads), or None when ``run_dir/estimator.pt`` exists.
     """
-    import yaml
+    from estimator.training.config import read_config_mapping
 
     run_dir = Path(run_dir)
     if (run_dir / "estimator.pt").exists():
         return None
-    base = yaml.safe_load(Path(config).read_text()) or {}
+    base = read_config_mapping(config)
     merged = merge_overrides({"estimator": base.get("estimator") or {}}, *changes)
     kv = [f"{k}={json.dumps(v)}" for k, v in merged.items()]
     resume = ["--resume"] if (run_dir / "last.pt").exists() else []

@@ -9,7 +9,12 @@
 =================  ==========================================================================
 """
 
-from estimator.training.config import RESUME_MAY_DIFFER, TrainConfig, load_config
+from estimator.training.config import (
+    RESUME_MAY_DIFFER,
+    TrainConfig,
+    load_config,
+    read_config_mapping,
+)
 from estimator.training.loop import TrainResult, lr_factor, train
 from estimator.training.validation import ValResult, validate
 
@@ -20,6 +25,7 @@ __all__ = [
     "ValResult",
     "load_config",
     "lr_factor",
+    "read_config_mapping",
     "train",
     "validate",
 ]

@@ -2,6 +2,11 @@
 
 A frozen dataclass with a docstring per field, read from YAML with ``yaml.safe_load`` by
 :func:`load_config` (unknown keys are errors). Paths are relative to the working directory.
+
+A config file may name another as its ``base`` (a path relative to the file's folder), as
+mmdetection's ``_base_`` does: the base's mapping is read first (its own ``base`` too), and
+the file's keys replace it, nested mappings (``estimator``, ``augment_config``) key by key.
+Per-object configs of one recipe then hold only what differs: data, object, run folder.
 """
 
 from __future__ import annotations
@@ -22,7 +27,10 @@ from estimator.model import EstimatorConfig
 from estimator.precision import check_precision
 from estimator.roi import RoiJitter
 
-__all__ = ["RESUME_MAY_DIFFER", "TrainConfig", "load_config"]
+__all__ = ["BASE_KEY", "RESUME_MAY_DIFFER", "TrainConfig", "load_config", "read_config_mapping"]
+
+BASE_KEY = "base"
+"""The key naming the config a YAML file extends (see the module docstring)."""
 
 RESUME_MAY_DIFFER = frozenset(
     {
@@ -247,17 +255,35 @@ class TrainConfig:
         return cls(**kw)
 
 
-def load_config(path: str | os.PathLike, overrides: Mapping[str, Any] | None = None) -> TrainConfig:
-    """Read a TrainConfig from YAML (``yaml.safe_load``), then apply ``overrides``.
+def _merged(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``top``'s keys replacing its own; mappings in both merged key by key."""
+    out = dict(base)
+    for k, v in top.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = _merged(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def read_config_mapping(path: str | os.PathLike, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The mapping a YAML config file holds (``yaml.safe_load``), its ``base`` resolved.
 
     Args:
-        path: the YAML file (a mapping of TrainConfig fields).
-        overrides: fields to replace (e.g. from the command line).
+        path: the YAML file: a mapping of TrainConfig fields, optionally with ``base:`` naming
+            a file (relative to this file's folder) whose mapping it extends.
 
     Returns:
-        The config.
+        The merged mapping, without ``base``.
+
+    Raises:
+        ValueError: not valid YAML, not a mapping, a ``base`` that is missing, not a string or
+            names a file already being read (a cycle); the message names the file.
     """
     path = Path(path)
+    if path.resolve() in _seen:
+        chain = " -> ".join(str(p) for p in (*_seen, path.resolve()))
+        raise ValueError(f"{path}: {BASE_KEY}: a cycle of configs ({chain})")
     try:
         d = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as e:
@@ -266,5 +292,28 @@ def load_config(path: str | os.PathLike, overrides: Mapping[str, Any] | None = N
         raise ValueError(
             f"{path}: expected a mapping of TrainConfig fields, got {type(d).__name__}"
         )
+    if BASE_KEY not in d:
+        return d
+    base = d.pop(BASE_KEY)
+    if not isinstance(base, str) or not base:
+        raise ValueError(f"{path}: {BASE_KEY}: expected a config file's path, got {base!r}")
+    base_path = path.parent / base
+    if not base_path.is_file():
+        raise ValueError(f"{path}: {BASE_KEY}: no such config file {base_path}")
+    return _merged(read_config_mapping(base_path, (*_seen, path.resolve())), d)
+
+
+def load_config(path: str | os.PathLike, overrides: Mapping[str, Any] | None = None) -> TrainConfig:
+    """Read a TrainConfig from YAML (:func:`read_config_mapping`), then apply ``overrides``.
+
+    Args:
+        path: the YAML file (a mapping of TrainConfig fields, optionally with a ``base``).
+        overrides: fields to replace (e.g. from the command line; each replaces the whole
+            field, as ``key=value`` on the command line always has).
+
+    Returns:
+        The config.
+    """
+    d = read_config_mapping(path)
     d.update(overrides or {})
     return TrainConfig.from_dict(d)

@@ -347,3 +347,55 @@ def test_validation_mean_add_is_over_the_pairs_with_a_pose():
     assert kept_mean_add({"best_mean_add": float("nan")}) == float("inf")
     assert kept_mean_add({}) == float("inf") and kept_mean_add({"best_mean_add": 0.2}) == 0.2
     assert is_better(0.0, near, 0.0, kept_mean_add({"best_mean_add": float("nan")}))
+
+
+def test_a_config_extends_its_base_nested_fields_key_by_key(tmp_path):
+    """``base:`` (relative to the file) is read first; the file's keys replace it, nested
+    mappings key by key; command-line overrides still replace whole fields."""
+    from estimator.training.config import read_config_mapping
+
+    (tmp_path / "base").mkdir()
+    (tmp_path / "base" / "root.yaml").write_text(
+        "steps: 9\nlr: 0.01\nestimator: {coarse_spacing: 0.03, feature_encoder: efficientnet_lite0}\n"
+    )
+    (tmp_path / "base" / "mid.yaml").write_text("base: root.yaml\nlr: 0.02\n")
+    child = tmp_path / "child.yaml"
+    child.write_text(
+        "base: base/mid.yaml\ndata: [a/train]\nobj_id: 5\nestimator: {coarse_spacing: 0.02}\n"
+    )
+    d = read_config_mapping(child)
+    assert "base" not in d and d["steps"] == 9 and d["lr"] == 0.02 and d["obj_id"] == 5
+    assert d["estimator"] == {"coarse_spacing": 0.02, "feature_encoder": "efficientnet_lite0"}
+    cfg = load_config(child, {"estimator": {"head_hidden": 8}})
+    assert cfg.estimator == {"head_hidden": 8} and cfg.steps == 9 and cfg.data == ("a/train",)
+
+
+def test_a_bad_base_is_refused_by_name(tmp_path):
+    from estimator.training.config import read_config_mapping
+
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    a.write_text("base: b.yaml\nsteps: 3\n")
+    b.write_text("base: a.yaml\n")
+    with pytest.raises(ValueError, match=r"base: a cycle of configs"):
+        read_config_mapping(a)
+    a.write_text("base: nowhere.yaml\n")
+    with pytest.raises(ValueError, match=r"a.yaml: base: no such config file .*nowhere.yaml"):
+        read_config_mapping(a)
+    a.write_text("base: [b.yaml]\n")
+    with pytest.raises(ValueError, match=r"base: expected a config file's path, got \['b.yaml'\]"):
+        read_config_mapping(a)
+    b.write_text("- 1\n")
+    a.write_text("base: b.yaml\n")
+    with pytest.raises(ValueError, match=r"b.yaml: expected a mapping"):
+        read_config_mapping(a)
+
+
+def test_the_realism_configs_differ_from_their_base_only_in_data_object_and_run():
+    """The per-object realism configs hold only what is theirs; the recipe lives in one file."""
+    import yaml
+
+    for p in sorted((REPO / "configs").glob("*_realism_lmo_*.yaml")):
+        own = yaml.safe_load(p.read_text())
+        assert set(own) == {"base", "data", "val_data", "obj_id", "out_dir"}, p.name
+        cfg = load_config(p)
+        assert cfg.steps == 3000 and cfg.augment_config["jpeg_prob"] == 0.3, p.name
