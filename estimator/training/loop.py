@@ -344,7 +344,7 @@ def _train(cfg, resume, rank, world, device, distributed) -> TrainResult:
                 if rank == 0:
                     atomic_torch_save(
                         training_checkpoint(
-                            model, optimizer, scheduler, step, best, best_step, cfg
+                            model, optimizer, scheduler, step, best, best_step, cfg, best_add
                         ),
                         last_path,
                     )

@@ -111,6 +111,9 @@ def test_train_checkpoints_export_and_resume_checks(tiny_root, tmp_path):
     assert ckpt["train_config"]["obj_id"] == OBJ_ID
     assert ckpt["scheduler"]["last_epoch"] == 2
     assert (out / "best.pt").is_file()
+    # last.pt carries the best validation's tie-breaker, so a resume keeps breaking ties by it
+    kept = torch.load(out / "best.pt", weights_only=True)["best_mean_add"]
+    assert ckpt["best_mean_add"] == kept and ckpt["best_step"] == 2
     est = TwoViewEstimator.load(out / "estimator.pt")
     assert est.object_model.obj_id == OBJ_ID
     assert (out / "estimator.pt").stat().st_size < (out / "last.pt").stat().st_size
@@ -356,7 +359,8 @@ def test_a_config_extends_its_base_nested_fields_key_by_key(tmp_path):
 
     (tmp_path / "base").mkdir()
     (tmp_path / "base" / "root.yaml").write_text(
-        "steps: 9\nlr: 0.01\nestimator: {coarse_spacing: 0.03, feature_encoder: efficientnet_lite0}\n"
+        "steps: 9\nlr: 0.01\n"
+        "estimator: {coarse_spacing: 0.03, feature_encoder: efficientnet_lite0}\n"
     )
     (tmp_path / "base" / "mid.yaml").write_text("base: root.yaml\nlr: 0.02\n")
     child = tmp_path / "child.yaml"
