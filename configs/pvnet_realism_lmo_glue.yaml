@@ -2,7 +2,8 @@
 # paper's monocular and late-fusion baselines for configs/estimator_realism_lmo_glue.yaml, trained as
 # configs/pvnet_fast_lmo_glue.yaml (PVNet's loss only: segmentation BCE + vector-field smooth-L1,
 # and the localisation's BCE) on the same realism renders, with the same frozen EfficientNet-Lite0
-# front, sensor augmentation and 3000 steps as the two-view model. Not measured yet.
+# front, sensor augmentation and 3000 steps as the two-view model. Measured in docs/results/real-frames.md
+# ("The paper's baselines as PVNets trained on the realism renders").
 # Data: as in configs/estimator_realism_lmo_glue.yaml. Train (resumable; ~1.4 s a step alone on a 2-core
 # CPU, ~1.8 s two at once):
 #   .venv/bin/python scripts/train_estimator.py --config configs/pvnet_realism_lmo_glue.yaml [--resume]
