@@ -43,7 +43,8 @@ def mean_found(errors: np.ndarray) -> float:
     """Mean of the finite errors (the pairs with a pose); ``inf`` where none is finite.
 
     A pair without a pose is scored ``inf``; a plain mean would then be ``inf`` (or NaN) for
-    every run that misses a pair, and the checkpoint ties it breaks would never break.
+    every run that misses a pair, and the checkpoint ties it breaks would never break. It
+    only breaks ties of accuracy, where a checkpoint that finds fewer pairs may look better.
 
     Args:
         errors: (N,) ADD(-S) errors, metres; ``inf`` where a pair has no pose.
