@@ -27,15 +27,32 @@ from estimator.evaluation.vector_field import check_view, summarise
 from estimator.model import TwoViewEstimator
 from estimator.training.inputs import batch_to_model
 
-COLUMNS = (
-    ("found", "found (%)", 100.0),
-    ("mask_iou", "mask IoU", 1.0),
-    ("keypoint_error_px", "keypoint error (px)", 1.0),
-    ("spread_true_u", "true spread u / v (px)", 1.0),
-    ("spread_voted_u", "voted spread u / v (px)", 1.0),
-    ("corr_x", "field corr. x / y", 1.0),
-    ("shrink_x", "field scale x / y", 1.0),
+HEADER = (
+    "found (%)",
+    "mask IoU",
+    "keypoint error (px)",
+    "true spread u / v (px)",
+    "voted spread u / v (px)",
+    "field corr. x / y",
+    "field scale x / y",
 )
+
+
+def _cells(s: dict[str, float]) -> list[str]:
+    """One table row's cells (as ``HEADER``) from a ``vector_field.summarise`` mapping."""
+
+    def both(a: str, b: str) -> str:
+        return f"{s[a]:.2f} / {s[b]:.2f}"
+
+    return [
+        f"{100 * s['found']:.0f}",
+        f"{s['mask_iou']:.2f}",
+        f"{s['keypoint_error_px']:.2f}",
+        both("spread_true_u", "spread_true_v"),
+        both("spread_voted_u", "spread_voted_v"),
+        both("corr_x", "corr_y"),
+        both("shrink_x", "shrink_y"),
+    ]
 
 
 def check_model(path: str, scenes: list[Path], max_views: int) -> dict[str, float]:
@@ -81,18 +98,11 @@ def main(argv: list[str] | None = None) -> None:
         scenes = [s for d in a.data for s in bop.list_scene_dirs(d)]
     except FileNotFoundError as e:
         raise SystemExit(f"--data: {e}") from None
-    print("| model | views | " + " | ".join(c[1] for c in COLUMNS) + " |")
-    print("|---|---|" + "---|" * len(COLUMNS))
+    print("| model | views | " + " | ".join(HEADER) + " |")
+    print("|---|---|" + "---|" * len(HEADER))
     for f in a.pvnet:
         s = check_model(f, scenes, a.max_views)
-        cells = []
-        for key, _, scale in COLUMNS:
-            if key.endswith(("_u", "_x")):
-                other = key[:-1] + ("v" if key.endswith("u") else "y")
-                cells.append(f"{s[key] * scale:.2f} / {s[other] * scale:.2f}")
-            else:
-                cells.append(f"{s[key] * scale:.2f}" if key != "found" else f"{s[key] * scale:.0f}")
-        print(f"| {f} | {int(s['views'])} | " + " | ".join(cells) + " |", flush=True)
+        print(f"| {f} | {int(s['views'])} | " + " | ".join(_cells(s)) + " |", flush=True)
 
 
 if __name__ == "__main__":
