@@ -75,10 +75,11 @@ precision            None                           a network's convolutions: "a
                                                     keeps the estimator's own ("auto" for a
                                                     checkpoint path)
 localisation         None                           which views pick a network's mask
-                                                    component: "reference", "two-view" or
-                                                    "components" (``estimator.stereo_
-                                                    localisation``); None keeps the
-                                                    estimator's own ("reference")
+                                                    component: "reference", "two-view",
+                                                    "components" or "two-view-components"
+                                                    (``estimator.stereo_localisation``);
+                                                    None keeps the estimator's own
+                                                    ("reference")
 depth_hypotheses     None                           factors of a network's initial depth to
                                                     estimate at, the most confident kept
                                                     (``estimator.depth_hypotheses``, e.g.

@@ -53,7 +53,8 @@ def add_run_options(
             choices=LOCALISATIONS,
             help="which views pick the object's mask component (two-view: the one the query "
             "agrees with; components: each of the reference's most probable ones, the most "
-            f"confident estimate kept){_scope(localisation_scope)}",
+            "confident estimate kept; two-view-components: each of those the query agrees "
+            f"with best, the most confident kept){_scope(localisation_scope)}",
         )
     if depth_hypotheses:
         parser.add_argument(

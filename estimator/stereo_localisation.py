@@ -48,16 +48,20 @@ __all__ = [
     "fused_center",
     "match_regions",
     "pair_scores",
+    "rank_regions",
 ]
 
-LOCALISATIONS = ("reference", "two-view", "components")
+LOCALISATIONS = ("reference", "two-view", "components", "two-view-components")
 """Which views pick the object's mask component (``TwoViewEstimator.localisation``): the
-reference's most probable one, the one both views agree on (this module), or each of the
+reference's most probable one, the one both views agree on (this module), each of the
 reference's :data:`COMPONENTS` most probable ones in turn, the most confident estimate kept
-(``estimator.model.inference.component_references``)."""
+(``estimator.model.inference.component_references``), or each of the :data:`COMPONENTS`
+both views agree on best, from its two-view centre, the most confident estimate kept
+(``estimator.model.inference.stereo_component_references``)."""
 
 COMPONENTS = 3
-"""Components the ``"components"`` localisation tries, the most probable first. Set from a
+"""Components the ``"components"`` and ``"two-view-components"`` localisations try, the most
+probable (the best agreed on) first. Set from a
 first look at the real development pairs with the shipped models (an ad hoc script): the
 confidence picked the same component of the first 3 as of the first 5 on all eight objects."""
 
@@ -173,6 +177,46 @@ def pair_scores(
     return out
 
 
+def rank_regions(
+    ref_regions: Sequence[Region],
+    query_regions: Sequence[Region],
+    K_ref: np.ndarray,
+    K_query: np.ndarray,
+    T_query_ref: np.ndarray,
+    roi_spec: RoiSpec,
+    image_size: tuple[int, int],
+    spec: StereoSpec = DEFAULT_SPEC,
+) -> list[tuple[int, int | None]]:
+    """Every reference component, the one both views agree on best first, with its partner.
+
+    A reference component's score is its best pair's (:func:`pair_scores`) or, where that is
+    lower, its miss score ``log m_i - miss_penalty``; ties keep the more probable first.
+
+    Args:
+        ref_regions: R >= 1 components on the reference, the most probable first.
+        query_regions: components on the query (may be empty).
+        K_ref: (3, 3) intrinsics of the reference mask.
+        K_query: (3, 3) intrinsics of the query mask.
+        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
+        roi_spec: the object's ``RoiSpec`` (its size-given depth).
+        image_size: (W, H) of both masks, pixels.
+        spec: the matching's scales.
+
+    Returns:
+        R pairs ``(i, j)``, the best score first: ``i`` indexes ``ref_regions``, ``j`` its
+        partner in ``query_regions``, None where its miss score won.
+    """
+    if not ref_regions:
+        raise ValueError("ref_regions: expected at least one component")
+    scores = pair_scores(
+        ref_regions, query_regions, K_ref, K_query, T_query_ref, roi_spec, image_size, spec
+    )
+    miss = _log_mass(ref_regions) - spec.miss_penalty
+    matched = scores.max(axis=1, initial=-np.inf)
+    order = np.argsort(-np.maximum(matched, miss), kind="stable")
+    return [(int(i), int(np.argmax(scores[i])) if matched[i] > miss[i] else None) for i in order]
+
+
 def match_regions(
     ref_regions: Sequence[Region],
     query_regions: Sequence[Region],
@@ -198,7 +242,8 @@ def match_regions(
     Returns:
         ``(i, j)``: the index into ``ref_regions`` (0, the most probable, when nothing on the
         query agrees better than its miss penalty allows) and into ``query_regions``, ``j``
-        None when the chosen reference component has no partner (its miss score won).
+        None when the chosen reference component has no partner (its miss score won); the
+        first of :func:`rank_regions`.
 
     Example:
         >>> from estimator.geometry import project
@@ -214,15 +259,9 @@ def match_regions(
         >>> match_regions(ref, [region(target_q, K, 600.0)], K, K, T, spec, (320, 240))
         (1, 0)
     """
-    if not ref_regions:
-        raise ValueError("ref_regions: expected at least one component")
-    scores = pair_scores(
+    return rank_regions(
         ref_regions, query_regions, K_ref, K_query, T_query_ref, roi_spec, image_size, spec
-    )
-    miss = _log_mass(ref_regions) - spec.miss_penalty
-    matched = scores.max(axis=1, initial=-np.inf)
-    i = int(np.argmax(np.maximum(matched, miss)))
-    return i, (int(np.argmax(scores[i])) if matched[i] > miss[i] else None)
+    )[0]
 
 
 def fused_center(

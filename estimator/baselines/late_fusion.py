@@ -9,7 +9,11 @@ import numpy as np
 from estimator.baselines.base import FeatureBaseline
 from estimator.baselines.pnp import late_fusion
 from estimator.imaging import check_rgb, check_same_camera
-from estimator.model.inference import component_references, recentre_with_query
+from estimator.model.inference import (
+    component_references,
+    recentre_with_query,
+    stereo_component_references,
+)
 from estimator.solver import GAMMA1, GAMMA2
 from estimator.types import Estimate, Reference, View
 
@@ -87,6 +91,8 @@ class LateFusionBaseline(FeatureBaseline):
             starts = [recentre_with_query(self.estimator, ref, query, T_query_ref)]  # as ours
         elif mode == "components":
             starts = component_references(self.estimator, ref)  # as ours: the most confident
+        elif mode == "two-view-components":
+            starts = stereo_component_references(self.estimator, ref, query, T_query_ref)
         best = None
         for start in starts:
             est = self._fuse(start, query, K, T_query_ref)

@@ -40,7 +40,7 @@ from estimator.stereo_localisation import (
     DEFAULT_SPEC,
     StereoSpec,
     fused_center,
-    match_regions,
+    rank_regions,
 )
 from estimator.types import Estimate, Reference, View
 
@@ -60,6 +60,7 @@ __all__ = [
     "localise",
     "predict",
     "recentre_with_query",
+    "stereo_component_references",
 ]
 
 
@@ -215,9 +216,43 @@ def recentre_with_query(
         most probable component is the one chosen and has no partner on the query; else a
         new ``Reference`` around the new initial centre (with the same ``localisation``).
     """
+    return stereo_component_references(model, ref, query, T_query_ref, limit=1, spec=spec)[0]
+
+
+def stereo_component_references(
+    model: TwoViewEstimator,
+    ref: Reference,
+    query: View,
+    T_query_ref: np.ndarray,
+    limit: int = COMPONENTS,
+    spec: StereoSpec = DEFAULT_SPEC,
+) -> list[Reference]:
+    """The reference cut around each of the mask components both views agree on best.
+
+    The ``"two-view-components"`` localisation: the reference's components ranked as the
+    ``"two-view"`` localisation ranks them (``stereo_localisation.rank_regions``), each cut
+    around its two-view centre (``fused_center``: the size-given depth fused with the
+    triangulated one where it has a partner on the query); the estimate runs from each and
+    the most confident one is kept (:func:`estimate_views`), as under ``"components"``.
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference` (its crop's ``localisation`` is used).
+        query: the query view (``rgb``, ``K``), checked by the caller.
+        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
+        limit: at most this many components (at least ``config.min_mask_pixels`` pixels
+            each), the best agreed on first.
+        spec: the matching's scales.
+
+    Returns:
+        ``[ref]`` when it was cut around a given centre or nothing was localised; else one
+        ``Reference`` per component, the best agreed on first: ``ref`` itself for the most
+        probable component without a partner on the query, else a re-cut around the
+        component's centre (with the same ``localisation``).
+    """
     loc = None if ref.features is None else ref.features.localisation
     if loc is None or loc.K is None:
-        return ref
+        return [ref]
     min_px = model.config.min_mask_pixels
 
     def components(prob: np.ndarray) -> list[roi.Region]:
@@ -225,15 +260,18 @@ def recentre_with_query(
 
     regions = components(loc.prob)
     if not regions:
-        return ref
+        return [ref]
     q_loc = localise(model, query.rgb, query.K)
     q_regions = components(q_loc.prob)
     args = (loc.K, q_loc.K, T_query_ref, model.roi_spec, model.image_size, spec)
-    i, j = match_regions(regions, q_regions, *args)
-    if i == 0 and j is None:
-        return ref
-    center = fused_center(regions[i], None if j is None else q_regions[j], *args)
-    return _recut(model, ref, center)
+    starts = []
+    for i, j in rank_regions(regions, q_regions, *args)[: max(int(limit), 1)]:
+        if i == 0 and j is None:
+            starts.append(ref)
+        else:
+            partner = None if j is None else q_regions[j]
+            starts.append(_recut(model, ref, fused_center(regions[i], partner, *args)))
+    return starts
 
 
 def component_references(
@@ -362,7 +400,9 @@ def estimate_views(
     Under ``model.localisation == "two-view"`` (and no ``center``) the first query picks the
     reference's mask component and refines its depth (:func:`recentre_with_query`); under
     ``"components"`` (and ``center`` None or the reference's own) the estimate runs from
-    each of the reference mask's most probable components (:func:`component_references`); with
+    each of the reference mask's most probable components (:func:`component_references`);
+    under ``"two-view-components"`` (and no ``center``) from each of the components the first
+    query agrees with best, at its two-view centre (:func:`stereo_component_references`); with
     ``model.depth_hypotheses`` other than ``(1.0,)`` (and ``center`` None or the reference's
     own) it runs at each factor of each initial centre's depth; the most confident estimate
     is returned (:mod:`estimator.depth_hypotheses`).
@@ -410,8 +450,9 @@ def estimate_with_start(
     Returns:
         ``(estimate, start)``: ``start`` is the ``Reference`` cut around the initial centre
         the estimate ran from, before any depth factor: under ``"two-view"`` the component
-        the query agreed with, under ``"components"`` the most confident component, else
-        ``ref`` (or its re-cut around a given ``center``); ``ref`` when nothing was found.
+        the query agreed with, under ``"components"`` and ``"two-view-components"`` the most
+        confident component, else ``ref`` (or its re-cut around a given ``center``); ``ref``
+        when nothing was found.
 
     Raises:
         ValueError: as :func:`estimate_views`.
@@ -453,6 +494,8 @@ def estimate_with_start(
     starts = [ref]
     if model.localisation == "components" and own:
         starts = component_references(model, ref)
+    elif model.localisation == "two-view-components" and center is None:
+        starts = stereo_component_references(model, ref, queries[0], poses[0])
     best, kept = None, ref  # the most confident (raw) over starts and factors, first on a tie
     for start in starts:
         for factor in factors:

@@ -120,9 +120,11 @@ class TwoViewEstimator(nn.Module):
         """``"auto"``, ``"bf16"`` or ``"fp32"`` (a run-time setting, not saved with the weights)."""
         self.localisation = "reference"
         """Which views pick the object's mask component: ``"reference"`` (the most probable
-        one), ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``)
-        or ``"components"`` (each of the most probable ones, the most confident estimate
-        kept, ``inference.component_references``); a run-time setting
+        one), ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``),
+        ``"components"`` (each of the most probable ones, the most confident estimate
+        kept, ``inference.component_references``) or ``"two-view-components"`` (each of
+        those the query agrees with best, from its two-view centre, the most confident kept,
+        ``inference.stereo_component_references``); a run-time setting
         (:meth:`set_localisation`), not saved with the weights."""
         self.depth_hypotheses = depth_hypotheses_lib.DEFAULT
         """Factors of the initial centre's depth to estimate at, the most confident kept
@@ -169,7 +171,7 @@ class TwoViewEstimator(nn.Module):
         return self
 
     def set_localisation(self, localisation: str) -> TwoViewEstimator:
-        """Pick the reference mask's component: ``"reference"``, ``"two-view"`` or ``"components"``.
+        """Pick the reference mask's component (``stereo_localisation.LOCALISATIONS``).
 
         Args:
             localisation: one of ``stereo_localisation.LOCALISATIONS`` (see :attr:`localisation`).

@@ -8,7 +8,7 @@ from estimator.geometry import project
 from estimator.model import EstimatorConfig, TwoViewEstimator, inference
 from estimator.model.records import Localisation
 from estimator.roi import Region, RoiSpec
-from estimator.stereo_localisation import StereoSpec, match_regions, pair_scores
+from estimator.stereo_localisation import StereoSpec, match_regions, pair_scores, rank_regions
 from estimator.types import View
 
 K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
@@ -44,6 +44,20 @@ def test_the_component_the_query_agrees_with_wins_over_a_more_probable_lookalike
     scores = pair_scores(ref, query, K, K, T, SPEC, (320, 240))
     assert scores.shape == (2, 2) and np.argmax(scores[1]) == 1
     assert scores[1, 1] > scores.max(axis=1)[0]
+
+
+def test_rank_regions_orders_every_reference_component_the_best_agreed_on_first():
+    T = _pose(0.1)
+    ref = [_region(LOOKALIKE, 900.0), _region(TARGET, 500.0), _region([0.2, 0.1, 1.2], 100.0)]
+    query = [_region([0.2, -0.1, 1.1], 950.0, T), _region(TARGET, 600.0, T)]
+    ranked = rank_regions(ref, query, K, K, T, SPEC, (320, 240))
+    assert ranked[0] == (1, 1) == match_regions(ref, query, K, K, T, SPEC, (320, 240))
+    assert sorted(i for i, _ in ranked) == [0, 1, 2]  # each once
+    assert dict(ranked)[0] is None and dict(ranked)[2] is None  # no partner: their miss scores
+    assert [i for i, _ in ranked[1:]] == [0, 2]  # then by mass (miss = log m - penalty)
+    assert rank_regions(ref, [], K, K, T, SPEC, (320, 240)) == [(0, None), (1, None), (2, None)]
+    with pytest.raises(ValueError, match="ref_regions"):
+        rank_regions([], query, K, K, T, SPEC, (320, 240))
 
 
 def test_no_query_component_or_no_agreement_keeps_the_most_probable():
@@ -253,6 +267,70 @@ def test_components_localisation_keeps_the_most_confident_component(tiny, monkey
     assert len(tried) == 1 and np.allclose(est.T_ref_obj[:3, 3], ref.center_ref)
 
 
+def test_two_view_components_tries_the_agreed_on_components_from_their_two_view_centres(
+    tiny, monkeypatch
+):
+    """Two blobs on the reference (the lookalike more probable), the target's partner on the
+    query: "two-view-components" ranks the target first (cut at its two-view centre, as
+    "two-view" cuts it) and the lookalike second (``ref`` itself), estimates from each and
+    keeps the most confident, here the lookalike; a given centre estimates from one."""
+    from estimator.types import Estimate
+
+    W, H = tiny.image_size
+    K_img = np.array([[W * 0.9, 0, (W - 1) / 2], [0, W * 0.9, (H - 1) / 2], [0, 0, 1.0]])
+    T = _pose(0.08)
+    z = 0.6
+    target, lookalike = np.array([0.0, 0.0, z]), np.array([-0.12, 0.05, z])
+    uv_t, uv_l = (project(X[None], K_img)[0][0] for X in (target, lookalike))
+    uv_tq = project((T @ np.array([*target, 1.0]))[:3][None], K_img)[0][0]
+    radius = max(2, int(round(tiny.roi_spec.size_depth_factor * K_img[0, 0] * 0.1 / z / 2)))
+    ref_prob = _blob_prob((W, H), [(uv_l, 0.95), (uv_t, 0.7)], radius)
+    query_prob = _blob_prob((W, H), [(uv_tq, 0.9)], radius)
+
+    def fake_localise(model, rgb, K_):
+        prob = ref_prob if int(rgb[0, 0, 0]) == 100 else query_prob
+        region = roi.mask_region(prob)
+        return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
+
+    monkeypatch.setattr(inference, "localise", fake_localise)
+    ref = inference.encode_reference(
+        tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, np.eye(4))
+    )
+    query = View(np.full((H, W, 3), 101, np.uint8), K_img, np.eye(4))
+    starts = inference.stereo_component_references(tiny, ref, query, T)
+    assert len(starts) == 2 and starts[1] is ref
+    assert np.allclose(
+        starts[0].center_ref, inference.recentre_with_query(tiny, ref, query, T).center_ref
+    )
+    uv = [project(np.asarray(r.center_ref)[None], K_img)[0][0] for r in starts]
+    assert np.linalg.norm(uv[0] - uv_t) < 1.0 and np.linalg.norm(uv[1] - uv_l) < 1.0
+    assert len(inference.stereo_component_references(tiny, ref, query, T, limit=1)) == 1
+
+    tried = []
+
+    def fake_raw(model, at, encoded):  # confident only where the crop is on the lookalike
+        c = np.asarray(at.center_ref, np.float64)
+        tried.append(c)
+        on = np.linalg.norm(project(c[None], K_img)[0][0] - uv_l) < 1.0
+        T_ = np.eye(4)
+        T_[:3, 3] = c
+        kp = np.zeros((tiny.config.num_keypoints, 3))
+        return Estimate(T_, kp, np.zeros(len(kp)), 0.9 if on else 0.1, True)
+
+    monkeypatch.setattr(inference, "_estimate_raw", fake_raw)
+    est, kept = inference.estimate_with_start(
+        tiny.set_localisation("two-view-components"), ref, [query], [T]
+    )
+    assert len(tried) == 2 and kept is ref
+    assert np.allclose(est.T_ref_obj[:3, 3], ref.center_ref)
+    tried.clear()
+    tiny.estimate(ref, query, T, center=target)  # a given centre: used as it is
+    assert len(tried) == 1 and np.allclose(tried[0], target)
+    tried.clear()
+    est = tiny.set_localisation("two-view").estimate(ref, query, T)
+    assert len(tried) == 1 and np.allclose(est.T_ref_obj[:3, 3], starts[0].center_ref)
+
+
 def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     import importlib
 
@@ -268,6 +346,14 @@ def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     two = baseline.estimate(ref, query, _pose(0.05))
     assert calls == [tiny]
     np.testing.assert_allclose(two.T_ref_obj, one.T_ref_obj)  # the same start twice
+    monkeypatch.setattr(
+        late_fusion, "stereo_component_references",
+        lambda m, r, q, T: calls.append((m, q)) or [r, r],
+    )  # fmt: skip
+    tiny.set_localisation("two-view-components")
+    three = baseline.estimate(ref, query, _pose(0.05))
+    assert calls == [tiny, (tiny, query)]
+    np.testing.assert_allclose(three.T_ref_obj, one.T_ref_obj)
 
 
 def test_fused_center_trusts_the_triangulation_on_a_wide_baseline_and_the_size_on_a_short_one():
