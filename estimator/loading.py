@@ -69,9 +69,9 @@ def load_estimator(
             for a network's convolutions (:mod:`estimator.precision`); None keeps the
             estimator's own (``"auto"`` for a loaded checkpoint). The surrogate has no network
             and ignores it.
-        localisation: ``"reference"`` or ``"two-view"``: which views pick the object's mask
-            component (``TwoViewEstimator.set_localisation``); None keeps the estimator's own
-            (``"reference"`` for a loaded checkpoint). The surrogate ignores it.
+        localisation: one of ``stereo_localisation.LOCALISATIONS``: which views pick the
+            object's mask component (``TwoViewEstimator.set_localisation``); None keeps the
+            estimator's own (``"reference"`` for a loaded checkpoint). The surrogate ignores it.
         depth_hypotheses: factors of the initial centre's depth to estimate at, the most
             confident kept (``TwoViewEstimator.set_depth_hypotheses``, e.g. ``(0.8, 1.0,
             1.25)``); None keeps the estimator's own (``(1.0,)``). The surrogate ignores it.
