@@ -408,7 +408,7 @@ def test_bad_settings():
         TabletopEnv(localisation="both", **KW)
 
 
-@pytest.mark.parametrize("localisation", ["two-view", "components"])
+@pytest.mark.parametrize("localisation", ["two-view", "components", "two-view-components"])
 def test_a_localisation_reaches_the_shipped_estimator(localisation):
     from tests.conftest import REPO
 
