@@ -229,15 +229,7 @@ def match_regions(
 ) -> tuple[int, int | None]:
     """The reference component both views agree on, and its partner on the query.
 
-    Args:
-        ref_regions: R >= 1 components on the reference, the most probable first.
-        query_regions: components on the query (may be empty).
-        K_ref: (3, 3) intrinsics of the reference mask.
-        K_query: (3, 3) intrinsics of the query mask.
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
-        roi_spec: the object's ``RoiSpec`` (its size-given depth).
-        image_size: (W, H) of both masks, pixels.
-        spec: the matching's scales.
+    Args: as :func:`rank_regions` (``ref_regions`` R >= 1, the most probable first).
 
     Returns:
         ``(i, j)``: the index into ``ref_regions`` (0, the most probable, when nothing on the
