@@ -61,9 +61,9 @@ both views agree on best, from its two-view centre, the most confident estimate 
 
 COMPONENTS = 3
 """Components the ``"components"`` and ``"two-view-components"`` localisations try, the most
-probable (the best agreed on) first. Set from a
-first look at the real development pairs with the shipped models (an ad hoc script): the
-confidence picked the same component of the first 3 as of the first 5 on all eight objects."""
+probable (the best agreed on) first. Set from a first look at the real development pairs with
+the shipped models (an ad hoc script): the confidence picked the same component of the first
+3 as of the first 5 on all eight objects."""
 
 
 def check_localisation(localisation: str) -> str:

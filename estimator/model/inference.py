@@ -253,16 +253,11 @@ def stereo_component_references(
     loc = None if ref.features is None else ref.features.localisation
     if loc is None or loc.K is None:
         return [ref]
-    min_px = model.config.min_mask_pixels
-
-    def components(prob: np.ndarray) -> list[roi.Region]:
-        return [r for r in roi.mask_regions(prob, limit=spec.max_regions) if r.pixels >= min_px]
-
-    regions = components(loc.prob)
+    regions = _mask_components(model, loc.prob, spec.max_regions)
     if not regions:
         return [ref]
     q_loc = localise(model, query.rgb, query.K)
-    q_regions = components(q_loc.prob)
+    q_regions = _mask_components(model, q_loc.prob, spec.max_regions)
     args = (loc.K, q_loc.K, T_query_ref, model.roi_spec, model.image_size, spec)
     starts = []
     for i, j in rank_regions(regions, q_regions, *args)[: max(int(limit), 1)]:
@@ -298,10 +293,18 @@ def component_references(
     loc = None if ref.features is None else ref.features.localisation
     if loc is None or loc.K is None:
         return [ref]
-    min_px = model.config.min_mask_pixels
-    regions = [r for r in roi.mask_regions(loc.prob, limit=int(limit)) if r.pixels >= min_px]
+    regions = _mask_components(model, loc.prob, int(limit))
     centres = [roi.center_from_region(r, loc.K, model.roi_spec) for r in regions[1:]]
     return [ref, *(_recut(model, ref, c) for c in centres)]
+
+
+def _mask_components(model: TwoViewEstimator, prob: np.ndarray, limit: int) -> list[roi.Region]:
+    """The (H, W) mask ``prob``'s components of at least ``config.min_mask_pixels`` pixels.
+
+    Of its ``limit`` most probable ones (``roi.mask_regions``), the most probable first.
+    """
+    min_px = model.config.min_mask_pixels
+    return [r for r in roi.mask_regions(prob, limit=limit) if r.pixels >= min_px]
 
 
 def _recut(model: TwoViewEstimator, ref: Reference, center: np.ndarray) -> Reference:
