@@ -9,11 +9,7 @@ import numpy as np
 from estimator.baselines.base import FeatureBaseline
 from estimator.baselines.pnp import late_fusion
 from estimator.imaging import check_rgb, check_same_camera
-from estimator.model.inference import (
-    component_references,
-    recentre_with_query,
-    stereo_component_references,
-)
+from estimator.model.inference import localisation_starts
 from estimator.solver import GAMMA1, GAMMA2
 from estimator.types import Estimate, Reference, View
 
@@ -85,14 +81,7 @@ class LateFusionBaseline(FeatureBaseline):
                 f"got {query_rgb.shape}"
             )
         check_same_camera(query.K, K)
-        mode = getattr(self.estimator, "localisation", "reference")
-        starts = [ref]
-        if mode == "two-view":
-            starts = [recentre_with_query(self.estimator, ref, query, T_query_ref)]  # as ours
-        elif mode == "components":
-            starts = component_references(self.estimator, ref)  # as ours: the most confident
-        elif mode == "two-view-components":
-            starts = stereo_component_references(self.estimator, ref, query, T_query_ref)
+        starts = localisation_starts(self.estimator, ref, query, T_query_ref)  # as ours
         best = None
         for start in starts:
             est = self._fuse(start, query, K, T_query_ref)

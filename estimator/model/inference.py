@@ -57,6 +57,7 @@ __all__ = [
     "estimate_encoded",
     "estimate_views",
     "estimate_with_start",
+    "localisation_starts",
     "localise",
     "predict",
     "recentre_with_query",
@@ -269,6 +270,36 @@ def stereo_component_references(
     return starts
 
 
+def localisation_starts(
+    model: TwoViewEstimator, ref: Reference, query: View, T_query_ref: np.ndarray
+) -> list[Reference]:
+    """The reference crops an estimate starts from under ``model.localisation``.
+
+    One dispatch for ours (:func:`estimate_views`) and the late-fusion baseline:
+    ``"reference"``: ``[ref]``; ``"two-view"``: ``[recentre_with_query(...)]``;
+    ``"components"``: :func:`component_references`; ``"two-view-components"``:
+    :func:`stereo_component_references`. A reference cut around a given centre (or with
+    nothing localised) gives ``[ref]`` under every mode.
+
+    Args:
+        model: the estimator.
+        ref: from :func:`encode_reference`.
+        query: the (first) query view, checked by the caller.
+        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
+
+    Returns:
+        The starts, at least one; the estimate from each is made and the most confident kept.
+    """
+    mode = model.localisation
+    if mode == "two-view":
+        return [recentre_with_query(model, ref, query, T_query_ref)]
+    if mode == "components":
+        return component_references(model, ref)
+    if mode == "two-view-components":
+        return stereo_component_references(model, ref, query, T_query_ref)
+    return [ref]
+
+
 def component_references(
     model: TwoViewEstimator, ref: Reference, limit: int = COMPONENTS
 ) -> list[Reference]:
@@ -400,12 +431,13 @@ def estimate_views(
     A model with ``config.query_fusion == "concat"`` takes one query; ``"mean_var"`` any
     number (``volume.build_fused_volume``). A query whose crop is undefined (the initial
     centre behind its camera) is left out; with none left the estimate is ``not_found``.
-    Under ``model.localisation == "two-view"`` (and no ``center``) the first query picks the
-    reference's mask component and refines its depth (:func:`recentre_with_query`); under
-    ``"components"`` (and ``center`` None or the reference's own) the estimate runs from
-    each of the reference mask's most probable components (:func:`component_references`);
-    under ``"two-view-components"`` (and no ``center``) from each of the components the first
-    query agrees with best, at its two-view centre (:func:`stereo_component_references`); with
+    With ``center`` None or the reference's own, ``model.localisation`` picks where the
+    estimate starts (:func:`localisation_starts`): under ``"two-view"`` the first query picks
+    the reference's mask component and refines its depth (:func:`recentre_with_query`); under
+    ``"components"`` the estimate runs from each of the reference mask's most probable
+    components (:func:`component_references`); under ``"two-view-components"`` from each of
+    the components the first query agrees with best, at its two-view centre
+    (:func:`stereo_component_references`); another ``center`` is used as it is. With
     ``model.depth_hypotheses`` other than ``(1.0,)`` (and ``center`` None or the reference's
     own) it runs at each factor of each initial centre's depth; the most confident estimate
     is returned (:mod:`estimator.depth_hypotheses`).
@@ -454,8 +486,8 @@ def estimate_with_start(
         ``(estimate, start)``: ``start`` is the ``Reference`` cut around the initial centre
         the estimate ran from, before any depth factor: under ``"two-view"`` the component
         the query agreed with, under ``"components"`` and ``"two-view-components"`` the most
-        confident component, else ``ref`` (or its re-cut around a given ``center``); ``ref``
-        when nothing was found.
+        confident component, else ``ref`` (or its re-cut around a given ``center``); when
+        nothing was found, the first start.
 
     Raises:
         ValueError: as :func:`estimate_views`.
@@ -490,15 +522,10 @@ def estimate_with_start(
         if not np.allclose(center, ref.center_ref, atol=1e-9):
             ref = encode_reference(model, ref.view, center)
             factors, own = (1.0,), False  # another centre is used as it is
-    elif model.localisation == "two-view":
-        ref = recentre_with_query(model, ref, queries[0], poses[0])
     if ref.features is None:
         return _not_found(model, ref.center_ref), ref
-    starts = [ref]
-    if model.localisation == "components" and own:
-        starts = component_references(model, ref)
-    elif model.localisation == "two-view-components" and center is None:
-        starts = stereo_component_references(model, ref, queries[0], poses[0])
+    starts = localisation_starts(model, ref, queries[0], poses[0]) if own else [ref]
+    ref = starts[0]  # where a not-found placeholder goes: the first start's centre
     best, kept = None, ref  # the most confident (raw) over starts and factors, first on a tie
     for start in starts:
         for factor in factors:

@@ -409,16 +409,25 @@ def test_bad_settings():
 
 
 @pytest.mark.parametrize("localisation", ["two-view", "components", "two-view-components"])
-def test_a_localisation_reaches_the_shipped_estimator(localisation):
+def test_a_localisation_reaches_the_shipped_estimator(localisation, monkeypatch):
+    from estimator.model import inference
     from tests.conftest import REPO
 
     ckpt = REPO / "checkpoints" / "estimator-mug.pt"
     env = TabletopEnv(estimator=str(ckpt), localisation=localisation)
+    helper = {
+        "two-view": "recentre_with_query",
+        "components": "component_references",
+        "two-view-components": "stereo_component_references",
+    }[localisation]
+    calls, real = [], getattr(inference, helper)
+    monkeypatch.setattr(inference, helper, lambda *a, **k: calls.append(1) or real(*a, **k))
     try:
         assert env.estimator.localisation == localisation
         env.reset(seed=3_200_000)
         _, reward, _, _, info = env.step(np.array([0.15, 0.0, 0.0], np.float32))
         assert np.isfinite(reward) and np.isfinite(info["add"])
+        assert calls  # the env's estimate ran the localisation (it gives the ref's own centre)
     finally:
         env.close()
     assert TabletopEnv(estimator=str(ckpt)).estimator.localisation == "reference"

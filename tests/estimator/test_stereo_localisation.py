@@ -172,6 +172,10 @@ def test_two_view_estimator_recuts_the_reference_on_the_component_the_query_agre
     est = tiny.set_localisation("two-view").estimate(ref, query, T)
     assert np.isfinite(est.T_ref_obj).all()
     assert np.allclose(seen[-1], moved.center_ref)
+    tiny.estimate(ref, query, T, center=ref.center_ref)  # the reference's own centre given
+    assert np.allclose(seen[-1], moved.center_ref)  # as the env gives it: still localised
+    tiny.estimate(ref, query, T, center=ref.center_ref + [0.01, 0.0, 0.0])  # another: as is
+    assert np.allclose(seen[-1], ref.center_ref + [0.01, 0.0, 0.0])
     tiny.set_localisation("reference").estimate(ref, query, T)
     assert np.allclose(seen[-1], ref.center_ref)
     with pytest.raises(ValueError, match="localisation"):
@@ -194,8 +198,8 @@ def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monk
     late_fusion = importlib.import_module("estimator.baselines.late_fusion")  # the module
     calls = []
     monkeypatch.setattr(
-        late_fusion, "recentre_with_query", lambda m, r, q, T: calls.append(m) or r
-    )  # fmt: skip
+        inference, "recentre_with_query", lambda m, r, q, T: calls.append(m) or r
+    )  # fmt: skip  (looked up by inference.localisation_starts, which late fusion calls)
     baseline, ref, query = _late_fusion_views(late_fusion, tiny)
     baseline.estimate(ref, query, _pose(0.05))
     assert calls == []  # "reference": the reference's own component
@@ -324,6 +328,9 @@ def test_two_view_components_tries_the_agreed_on_components_from_their_two_view_
     assert len(tried) == 2 and kept is ref
     assert np.allclose(est.T_ref_obj[:3, 3], ref.center_ref)
     tried.clear()
+    tiny.estimate(ref, query, T, center=ref.center_ref)  # its own centre, as the env gives it
+    assert len(tried) == 2  # still every agreed-on component
+    tried.clear()
     tiny.estimate(ref, query, T, center=target)  # a given centre: used as it is
     assert len(tried) == 1 and np.allclose(tried[0], target)
     tried.clear()
@@ -337,7 +344,7 @@ def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     late_fusion = importlib.import_module("estimator.baselines.late_fusion")  # the module
     calls = []
     monkeypatch.setattr(
-        late_fusion, "component_references", lambda m, r: calls.append(m) or [r, r]
+        inference, "component_references", lambda m, r: calls.append(m) or [r, r]
     )  # fmt: skip
     baseline, ref, query = _late_fusion_views(late_fusion, tiny)
     one = baseline.estimate(ref, query, _pose(0.05))
@@ -347,7 +354,7 @@ def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     assert calls == [tiny]
     np.testing.assert_allclose(two.T_ref_obj, one.T_ref_obj)  # the same start twice
     monkeypatch.setattr(
-        late_fusion, "stereo_component_references",
+        inference, "stereo_component_references",
         lambda m, r, q, T: calls.append((m, q)) or [r, r],
     )  # fmt: skip
     tiny.set_localisation("two-view-components")
@@ -377,3 +384,27 @@ def test_fused_center_trusts_the_triangulation_on_a_wide_baseline_and_the_size_o
     i, j = match_regions([ref], [_region(X, 500.0, wide)], K, K, wide, SPEC, (320, 240))
     assert (i, j) == (0, 0)
     assert match_regions([ref], [], K, K, wide, SPEC, (320, 240)) == (0, None)
+
+
+@pytest.mark.parametrize(
+    "mode, helper",
+    [("two-view", "recentre_with_query"), ("components", "component_references"),
+     ("two-view-components", "stereo_component_references")],
+)  # fmt: skip
+def test_localisation_starts_dispatches_on_the_models_localisation(tiny, monkeypatch, mode, helper):
+    """One dispatch for ours and late fusion: each mode calls its own helper, "reference"
+    none, and the helper's starts come back as a list."""
+    calls = []
+    marker = object()
+    for name in ("recentre_with_query", "component_references", "stereo_component_references"):
+        monkeypatch.setattr(
+            inference, name,
+            lambda *a, _n=name: calls.append(_n) or (marker if _n == "recentre_with_query"
+                                                     else [marker, marker]),
+        )  # fmt: skip
+    ref, query, T = object(), object(), np.eye(4)
+    assert inference.localisation_starts(tiny.set_localisation("reference"), ref, query, T) == [ref]
+    assert calls == []
+    starts = inference.localisation_starts(tiny.set_localisation(mode), ref, query, T)
+    assert calls == [helper]
+    assert starts == ([marker] if mode == "two-view" else [marker, marker])
