@@ -3,6 +3,8 @@
 A file added to ``checkpoints/`` without ``scripts/ship.py``, a manifest entry whose file is
 gone, a hash or size that no longer matches, or a model whose stored object, objective or
 config disagree with its name fails here, before a user's ``make demo`` or evaluation does.
+``checkpoints/candidates/`` (models under measurement, not loaded by default, with their own
+manifest) is held to the same checks.
 """
 
 from __future__ import annotations
@@ -20,17 +22,43 @@ from estimator.types import same_object
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINTS = REPO / "checkpoints"
-ENTRIES = json.loads((CHECKPOINTS / manifest.MANIFEST_NAME).read_text())
+CANDIDATES = "candidates"  # models under measurement (issue 16), with their own manifest
+FOLDERS = ("", CANDIDATES)
+
+
+def _entries(folder: str) -> dict:
+    path = CHECKPOINTS / folder / manifest.MANIFEST_NAME
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+# "name" or "candidates/name" -> its manifest entry
+ENTRIES = {
+    f"{folder}/{name}".lstrip("/"): entry
+    for folder in FOLDERS
+    for name, entry in _entries(folder).items()
+}
 MODELS = sorted(name for name in ENTRIES if name.endswith(".pt"))
-NAME = re.compile(r"^(estimator|estimator-nview|pvnet)-(mug|lmo-(?P<lmo>[a-z]+))\.pt$")
+NAME = re.compile(
+    r"^(estimator|estimator-nview|pvnet|estimator-realism|pvnet-realism)-(mug|lmo-(?P<lmo>[a-z]+))\.pt$"
+)
 
 
-def test_the_folder_and_the_manifest_list_the_same_files():
-    on_disk = {p.name for p in CHECKPOINTS.iterdir() if p.name != manifest.MANIFEST_NAME}
-    assert on_disk == set(ENTRIES), (
-        f"in checkpoints/ but not in the manifest: {sorted(on_disk - set(ENTRIES))}; "
-        f"in the manifest but missing: {sorted(set(ENTRIES) - on_disk)}"
+@pytest.mark.parametrize("folder", FOLDERS)
+def test_the_folder_and_the_manifest_list_the_same_files(folder):
+    root = CHECKPOINTS / folder
+    if folder and not root.exists():
+        pytest.skip(f"no checkpoints/{folder}/")
+    on_disk = {
+        f"{folder}/{p.name}".lstrip("/")
+        for p in root.iterdir()
+        if p.name != manifest.MANIFEST_NAME and not (not folder and p.name == CANDIDATES)
+    }
+    listed = {name for name in ENTRIES if (Path(name).parent.name or "") == folder}
+    assert on_disk == listed, (
+        f"in checkpoints/{folder} but not in its manifest: {sorted(on_disk - listed)}; "
+        f"in the manifest but missing: {sorted(listed - on_disk)}"
     )
+    assert all((root / p).is_file() for p in (Path(n).name for n in listed))
 
 
 @pytest.mark.parametrize("name", sorted(ENTRIES))
@@ -49,8 +77,9 @@ def test_every_shipped_file_matches_its_entry(name):
 def test_every_shipped_model_loads_for_the_object_its_name_and_config_say(name):
     from estimator.model.network import TwoViewEstimator
 
-    match = NAME.match(name)
-    assert match, f"{name}: expected <estimator|estimator-nview|pvnet>-<mug|lmo-NAME>.pt"
+    match = NAME.match(Path(name).name)
+    assert match, f"{name}: expected <estimator|estimator-nview|pvnet>[-realism]-<mug|lmo-NAME>.pt"
+    assert ("-realism-" in name) == name.startswith(f"{CANDIDATES}/"), "realism: candidates only"
     model = TwoViewEstimator.load(CHECKPOINTS / name)
     config = yaml.safe_load((REPO / ENTRIES[name]["config"]).read_text())
     obj = model.object_model
@@ -60,7 +89,7 @@ def test_every_shipped_model_loads_for_the_object_its_name_and_config_say(name):
     else:
         assert obj.name == "mug"
     pvnet = (config.get("estimator") or {}).get("objective") == "pvnet"
-    assert pvnet == name.startswith("pvnet-")
+    assert pvnet == Path(name).name.startswith("pvnet-")
     assert (model.config.objective == "pvnet") == pvnet
 
 
