@@ -48,11 +48,8 @@ def test_the_folder_and_the_manifest_list_the_same_files(folder):
     root = CHECKPOINTS / folder
     if folder and not root.exists():
         pytest.skip(f"no checkpoints/{folder}/")
-    on_disk = {
-        f"{folder}/{p.name}".lstrip("/")
-        for p in root.iterdir()
-        if p.name != manifest.MANIFEST_NAME and not (not folder and p.name == CANDIDATES)
-    }
+    skip = {manifest.MANIFEST_NAME} | (set() if folder else {CANDIDATES})  # not models
+    on_disk = {f"{folder}/{p.name}".lstrip("/") for p in root.iterdir() if p.name not in skip}
     listed = {name for name in ENTRIES if (Path(name).parent.name or "") == folder}
     assert on_disk == listed, (
         f"in checkpoints/{folder} but not in its manifest: {sorted(on_disk - listed)}; "
