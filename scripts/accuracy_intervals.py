@@ -27,12 +27,17 @@ from estimator.evaluation.results import depth_bin
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("results", nargs="+", help="results.json of scripts/evaluate_estimator.py")
+    p.add_argument(
+        "results", nargs="+", help="results.json of scripts/evaluate_estimator.py (or its folder)"
+    )
     p.add_argument("--by-depth", type=float, nargs="+", default=None, help="depth bin edges, m")
     p.add_argument("--diff", nargs=2, metavar=("A", "B"), default=None,
                    help="also print the paired difference of methods A - B")  # fmt: skip
     args = p.parse_args()
-    rows = [r for path in args.results for r in load_per_pair(path)]
+    try:
+        rows = [r for path in args.results for r in load_per_pair(path)]
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(str(e)) from None
     if args.by_depth:
         edges = args.by_depth
         if any("depth_m" not in r for r in rows):

@@ -17,17 +17,19 @@ from estimator.evaluation.compare import compare, load_per_pair
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("a", help="results.json of evaluation A")
-    p.add_argument("b", help="results.json of evaluation B")
+    p.add_argument("a", help="results.json of evaluation A (or its folder)")
+    p.add_argument("b", help="results.json of evaluation B (or its folder)")
     p.add_argument("--method-a", default="ours")
     p.add_argument("--method-b", default="ours")
     p.add_argument("--label-a", default="A")
     p.add_argument("--label-b", default="B")
     p.add_argument("--n-boot", type=int, default=2000)
     args = p.parse_args()
-    rows = compare(
-        load_per_pair(args.a), load_per_pair(args.b), args.method_a, args.method_b, args.n_boot
-    )
+    try:
+        a, b = load_per_pair(args.a), load_per_pair(args.b)
+        rows = compare(a, b, args.method_a, args.method_b, args.n_boot)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(str(e)) from None
     print(
         f"| split | pairs | {args.label_a} (%) | {args.label_b} (%) | "
         f"{args.label_a} - {args.label_b} (points) |"

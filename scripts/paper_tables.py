@@ -38,7 +38,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="Table I: the paired difference A - B")  # fmt: skip
     p.add_argument("--fig-methods", nargs="+", default=None, help="methods drawn in Fig. 4")
     a = p.parse_args(argv)
-    records = [r for path in a.results for r in load_per_pair(path)]
+    try:
+        records = [r for path in a.results for r in load_per_pair(path)]
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(str(e)) from None
     names = sorted({r["obj_name"] for r in records})
     try:
         tables = [

@@ -40,8 +40,30 @@ class Comparison(NamedTuple):
 
 
 def load_per_pair(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """The ``per_pair`` records of a ``results.json``."""
-    return json.loads(Path(path).read_text())["per_pair"]
+    """The ``per_pair`` records of a ``results.json``, or of the evaluation folder holding one.
+
+    Raises:
+        FileNotFoundError: ``path`` is neither a file nor a folder with a ``results.json``.
+        ValueError: the file is not an evaluation's ``results.json`` (no ``per_pair`` list).
+    """
+    file = Path(path)
+    if file.is_dir():
+        file = file / "results.json"
+    if not file.is_file():
+        raise FileNotFoundError(
+            f"path: expected a results.json of scripts/evaluate_estimator.py or the folder "
+            f"holding one, got {str(path)!r}"
+        )
+    try:
+        data = json.loads(file.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"path: {str(file)!r} is not JSON ({e})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("per_pair"), list):
+        raise ValueError(
+            f"path: {str(file)!r} has no 'per_pair' list (not a results.json of "
+            "scripts/evaluate_estimator.py)"
+        )
+    return data["per_pair"]
 
 
 def pair_key(r: Mapping[str, Any]) -> tuple:

@@ -55,6 +55,25 @@ def test_compare_matches_pairs_across_evaluations():
         compare(a, b, method_b="other")
 
 
+def test_load_per_pair_reads_a_file_or_its_folder_and_names_bad_paths(tmp_path):
+    import json
+
+    from estimator.evaluation.compare import load_per_pair
+
+    records = [{"method": "ours", "split": "test", "success": True}]
+    (tmp_path / "results.json").write_text(json.dumps({"per_pair": records, "tables": {}}))
+    assert load_per_pair(tmp_path / "results.json") == records
+    assert load_per_pair(tmp_path) == records  # the evaluation's --out folder
+    with pytest.raises(FileNotFoundError, match="path: expected a results.json"):
+        load_per_pair(tmp_path / "missing")
+    (tmp_path / "other.json").write_text(json.dumps({"tables": {}}))
+    with pytest.raises(ValueError, match="no 'per_pair' list"):
+        load_per_pair(tmp_path / "other.json")
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(ValueError, match="is not JSON"):
+        load_per_pair(tmp_path / "broken.json")
+
+
 def test_mean_over_strata_weighs_each_object_once():
     from estimator.evaluation.intervals import mean_over_strata
 
