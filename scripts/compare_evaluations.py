@@ -37,7 +37,7 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for r in rows:
         print(f"| {r.split} | {r.pairs} | {r.a.format()} | {r.b.format()} | {r.diff.format()} |")
-    print("\n95 % bootstrap intervals, resampling scenes (2000 resamples, seed 0).")
+    print(f"\n95 % bootstrap intervals, resampling scenes ({args.n_boot} resamples, seed 0).")
 
 
 if __name__ == "__main__":
