@@ -21,7 +21,6 @@ pairs, raw and calibrated, over a histogram of their confidences) and ``calibrat
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import shlex
 import sys
@@ -38,6 +37,7 @@ from estimator.calibration import (
     fit_calibration,
     reliability_bins,
 )
+from estimator.evaluation.compare import load_per_pair
 from estimator.evaluation.figures import save_figure
 from estimator.evaluation.intervals import Interval
 from estimator.evaluation.results import jsonable
@@ -72,12 +72,10 @@ def load_scores(paths: list[str], method: str | list[str], arg: str) -> Scores:
     methods = [method] if isinstance(method, str) else list(method)
     conf, succ, groups, found = [], [], [], 0
     for path in paths:
-        if not Path(path).is_file():
-            raise ValueError(f"{arg}: no file {path}")
         try:
-            per_pair = json.loads(Path(path).read_text())["per_pair"]
-        except (json.JSONDecodeError, KeyError, TypeError) as e:
-            raise ValueError(f"{arg}: {path} is not a results.json with per_pair ({e})") from None
+            per_pair = load_per_pair(path)
+        except (FileNotFoundError, ValueError) as e:  # "path: ..." named as the argument
+            raise ValueError(f"{arg}: {str(e).removeprefix('path: ')}") from None
         present = sorted({str(r.get("method")) for r in per_pair})
         for m in methods:
             if m not in present:
@@ -187,8 +185,18 @@ def markdown(rows: list[dict], cal: Calibration, args: argparse.Namespace, met: 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--val", nargs="+", required=True, help="results.json to fit the map on")
-    p.add_argument("--test", nargs="+", required=True, help="results.json to report on")
+    p.add_argument(
+        "--val",
+        nargs="+",
+        required=True,
+        help="results.json (or its evaluation folder) to fit the map on",
+    )
+    p.add_argument(
+        "--test",
+        nargs="+",
+        required=True,
+        help="results.json (or its evaluation folder) to report on",
+    )
     p.add_argument(
         "--method",
         nargs="+",

@@ -251,8 +251,25 @@ def test_script_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         mod.main(["--val", str(val), "--test", str(tmp_path / "missing.json"),
                   "--method", "monocular", "--out", str(tmp_path / "o")])  # fmt: skip
-    assert "--test: no file" in capsys.readouterr().err
+    assert "--test: expected a results.json" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(SystemExit):
+        mod.main(["--val", str(val), "--test", str(tmp_path / "bad.json"),
+                  "--method", "monocular", "--out", str(tmp_path / "o")])  # fmt: skip
+    assert "--test: " in (err := capsys.readouterr().err) and "is not JSON" in err
+
+
+def test_script_reads_an_evaluation_folder_as_its_results_json(tmp_path):
+    """--val/--test take an evaluate_estimator.py --out folder, as compare_evaluations does."""
+    mod = _script()
+    folder = tmp_path / "eval"
+    folder.mkdir()
+    _results(folder / "results.json", 2, 0, 1.0)
+    from_folder = mod.load_scores([str(folder)], "ours", "--val")
+    from_file = mod.load_scores([str(folder / "results.json")], "ours", "--val")
+    assert len(from_folder.success) == len(from_file.success) == 40
+    assert np.array_equal(from_folder.confidence, from_file.confidence)
 
 
 def test_script_stores_the_map_in_an_estimator_which_reports_it(tmp_path):

@@ -398,8 +398,27 @@ def test_the_realism_configs_differ_from_their_base_only_in_data_object_and_run(
     """The per-object realism configs hold only what is theirs; the recipe lives in one file."""
     import yaml
 
-    for p in sorted((REPO / "configs").glob("*_realism_lmo_*.yaml")):
+    paths = sorted((REPO / "configs").glob("*_realism_lmo_*.yaml"))
+    assert len(paths) == 3 * 8, [p.name for p in paths]  # estimator, PVNet, fine-tuning
+    for p in paths:
         own = yaml.safe_load(p.read_text())
-        assert set(own) == {"base", "data", "val_data", "obj_id", "out_dir"}, p.name
+        fine_tune = p.name.startswith("estimator_finetune_")
+        extra = {"init_from"} if fine_tune else set()
+        assert set(own) == {"base", "data", "val_data", "obj_id", "out_dir"} | extra, p.name
         cfg = load_config(p)
         assert cfg.steps == 3000 and cfg.augment_config["jpeg_prob"] == 0.3, p.name
+
+
+def test_the_fine_tuning_configs_start_from_the_shipped_model_on_both_renders():
+    """Realism fine-tuning starts from the object's shipped model and keeps its plain renders in
+    the mix (and in validation), so what the shipped model does on them is not trained away."""
+    for p in sorted((REPO / "configs").glob("estimator_finetune_realism_lmo_*.yaml")):
+        name = p.stem.removeprefix("estimator_finetune_realism_lmo_")
+        cfg = load_config(p)
+        assert cfg.init_from == f"checkpoints/estimator-lmo-{name}.pt", p.name
+        assert (REPO / cfg.init_from).is_file(), cfg.init_from
+        plain, realism = f"data/lmo-{name}-wild/", f"data/lmo-{name}-wild-realism/"
+        for splits in (cfg.data, cfg.val_data):
+            assert any(d.startswith(plain) for d in splits), (p.name, splits)
+            assert any(d.startswith(realism) for d in splits), (p.name, splits)
+        assert cfg.estimator.get("feature_encoder", "resnet") == "resnet", p.name
