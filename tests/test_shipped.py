@@ -39,7 +39,7 @@ ENTRIES = {
 }
 MODELS = sorted(name for name in ENTRIES if name.endswith(".pt"))
 NAME = re.compile(
-    r"^(estimator|estimator-nview|pvnet|estimator-realism|pvnet-realism)-(mug|lmo-(?P<lmo>[a-z]+))\.pt$"
+    r"^(estimator|estimator-nview|pvnet|estimator-realism|estimator-finetune-realism|pvnet-realism)-(mug|lmo-(?P<lmo>[a-z]+))\.pt$"
 )
 
 
@@ -75,7 +75,10 @@ def test_every_shipped_model_loads_for_the_object_its_name_and_config_say(name):
     from estimator.model.network import TwoViewEstimator
 
     match = NAME.match(Path(name).name)
-    assert match, f"{name}: expected <estimator|estimator-nview|pvnet>[-realism]-<mug|lmo-NAME>.pt"
+    assert match, (
+        f"{name}: expected <estimator|estimator-nview|pvnet>[-realism|-finetune-realism]"
+        "-<mug|lmo-NAME>.pt"
+    )
     assert ("-realism-" in name) == name.startswith(f"{CANDIDATES}/"), "realism: candidates only"
     model = TwoViewEstimator.load(CHECKPOINTS / name)
     config = yaml.safe_load((REPO / ENTRIES[name]["config"]).read_text())
