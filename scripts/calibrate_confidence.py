@@ -73,9 +73,9 @@ def load_scores(paths: list[str], method: str | list[str], arg: str) -> Scores:
     conf, succ, groups, found = [], [], [], 0
     for path in paths:
         try:
-            per_pair = load_per_pair(path)
-        except (FileNotFoundError, ValueError) as e:  # "path: ..." named as the argument
-            raise ValueError(f"{arg}: {str(e).removeprefix('path: ')}") from None
+            per_pair = load_per_pair(path, arg)
+        except FileNotFoundError as e:  # this function raises ValueError for every bad input
+            raise ValueError(str(e)) from None
         present = sorted({str(r.get("method")) for r in per_pair})
         for m in methods:
             if m not in present:

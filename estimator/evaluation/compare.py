@@ -39,8 +39,12 @@ class Comparison(NamedTuple):
     diff: Interval
 
 
-def load_per_pair(path: str | os.PathLike) -> list[dict[str, Any]]:
+def load_per_pair(path: str | os.PathLike, arg: str = "path") -> list[dict[str, Any]]:
     """The ``per_pair`` records of a ``results.json``, or of the evaluation folder holding one.
+
+    Args:
+        path: the file or folder.
+        arg: the name the error messages give ``path`` (a script's option, e.g. ``--test``).
 
     Raises:
         FileNotFoundError: ``path`` is neither a file nor a folder with a ``results.json``.
@@ -51,16 +55,16 @@ def load_per_pair(path: str | os.PathLike) -> list[dict[str, Any]]:
         file = file / "results.json"
     if not file.is_file():
         raise FileNotFoundError(
-            f"path: expected a results.json of scripts/evaluate_estimator.py or the folder "
+            f"{arg}: expected a results.json of scripts/evaluate_estimator.py or the folder "
             f"holding one, got {str(path)!r}"
         )
     try:
         data = json.loads(file.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(f"path: {str(file)!r} is not JSON ({e})") from None
+        raise ValueError(f"{arg}: {str(file)!r} is not JSON ({e})") from None
     if not isinstance(data, dict) or not isinstance(data.get("per_pair"), list):
         raise ValueError(
-            f"path: {str(file)!r} has no 'per_pair' list (not a results.json of "
+            f"{arg}: {str(file)!r} has no 'per_pair' list (not a results.json of "
             "scripts/evaluate_estimator.py)"
         )
     return data["per_pair"]
