@@ -94,8 +94,8 @@ def _predicted_centroid(estimator: Any, view: View) -> np.ndarray | None:
     loc = estimator.localise(view.rgb, view.K)
     if loc.region is None:
         return None
-    W, H = estimator.image_size
-    scale = np.array([PROBE_SIZE[0] / W, PROBE_SIZE[1] / H])
+    h, w = loc.prob.shape  # the localisation size (the estimator's input size x its scale)
+    scale = np.array([PROBE_SIZE[0] / w, PROBE_SIZE[1] / h])
     return (loc.region.centroid + 0.5) * scale - 0.5  # pixel centres at integers
 
 

@@ -80,6 +80,9 @@ localisation         None                           which views pick a network's
                                                     (``estimator.stereo_localisation``);
                                                     None keeps the estimator's own
                                                     ("reference")
+localisation_scale   None                           a network localises on the whole image
+                                                    at this multiple of its input size, in
+                                                    (0, 8]; None keeps its own (1)
 depth_hypotheses     None                           factors of a network's initial depth to
                                                     estimate at, the most confident kept
                                                     (``estimator.depth_hypotheses``, e.g.
@@ -210,6 +213,7 @@ class TabletopEnv(gym.Env):
         analytic_config: AnalyticConfig | None = None,
         precision: str | None = None,
         localisation: str | None = None,
+        localisation_scale: float | None = None,
         depth_hypotheses: Sequence[float] | None = None,
         scene_reuse: int = 1,
         object_units: str = "m",
@@ -285,6 +289,7 @@ class TabletopEnv(gym.Env):
             analytic_config=analytic_config,
             precision=precision,
             localisation=localisation,
+            localisation_scale=localisation_scale,
             depth_hypotheses=depth_hypotheses,
         )
         self.estimator_kind = self.estimator.kind

@@ -51,6 +51,7 @@ def load_estimator(
     map_location: str = "cpu",
     precision: str | None = None,
     localisation: str | None = None,
+    localisation_scale: float | None = None,
     depth_hypotheses: Sequence[float] | None = None,
 ) -> PoseEstimator:
     """Load or build an estimator from a spec (see the module docstring).
@@ -72,6 +73,9 @@ def load_estimator(
         localisation: one of ``stereo_localisation.LOCALISATIONS``: which views pick the
             object's mask component (``TwoViewEstimator.set_localisation``); None keeps the
             estimator's own (``"reference"`` for a loaded checkpoint). The surrogate ignores it.
+        localisation_scale: the whole-image localisation at this multiple of the network's
+            input size, in (0, 8] (``TwoViewEstimator.set_localisation_scale``); None keeps
+            the estimator's own (1). The surrogate ignores it.
         depth_hypotheses: factors of the initial centre's depth to estimate at, the most
             confident kept (``TwoViewEstimator.set_depth_hypotheses``, e.g. ``(0.8, 1.0,
             1.25)``); None keeps the estimator's own (``(1.0,)``). The surrogate ignores it.
@@ -90,6 +94,10 @@ def load_estimator(
         from estimator.stereo_localisation import check_localisation
 
         check_localisation(localisation)  # a clear error for a bad value, whatever the estimator
+    if localisation_scale is not None:
+        from estimator.stereo_localisation import check_localisation_scale
+
+        localisation_scale = check_localisation_scale(localisation_scale)
     if depth_hypotheses is not None:
         from estimator.depth_hypotheses import check_depth_hypotheses
 
@@ -123,6 +131,10 @@ def load_estimator(
         set_localisation = getattr(est, "set_localisation", None)  # networks only
         if set_localisation is not None:
             set_localisation(localisation)
+    if localisation_scale is not None:
+        set_scale = getattr(est, "set_localisation_scale", None)  # networks only
+        if set_scale is not None:
+            set_scale(localisation_scale)
     if depth_hypotheses is not None:
         set_depth_hypotheses = getattr(est, "set_depth_hypotheses", None)  # networks only
         if set_depth_hypotheses is not None:

@@ -1,8 +1,9 @@
 """The estimator's run-time options on a command line: one definition for every script.
 
-Three settings change how a trained estimator runs, not what it learned: the convolutions'
+Four settings change how a trained estimator runs, not what it learned: the convolutions'
 ``precision`` (``estimator.precision``), the ``localisation`` that picks the object's mask
-component (``estimator.stereo_localisation``) and the ``depth_hypotheses``
+component (``estimator.stereo_localisation``), the ``localisation_scale`` it runs at and the
+``depth_hypotheses``
 (``estimator.depth_hypotheses``). A script adds the ones it supports with
 :func:`add_run_options`, and hands :func:`run_options`'s dict to ``load_estimator`` or
 ``EvalConfig``; a bad value is an argparse error that names the flag.
@@ -19,7 +20,7 @@ import argparse
 
 from estimator.depth_hypotheses import check_depth_hypotheses
 from estimator.precision import PRECISIONS
-from estimator.stereo_localisation import LOCALISATIONS
+from estimator.stereo_localisation import LOCALISATIONS, check_localisation_scale
 
 
 def add_run_options(
@@ -30,11 +31,12 @@ def add_run_options(
     localisation_scope: str = "",
     hypotheses_scope: str = "",
 ) -> None:
-    """Add ``--precision`` and, where asked, ``--localisation`` and ``--depth-hypotheses``.
+    """Add ``--precision`` and, where asked, the localisation's and the depths' flags.
 
     Args:
         parser: the script's parser.
-        localisation: add ``--localisation`` (reference | two-view | components).
+        localisation: add ``--localisation`` (``stereo_localisation.LOCALISATIONS``) and
+            ``--localisation-scale``.
         depth_hypotheses: add ``--depth-hypotheses FACTOR [FACTOR ...]``.
         localisation_scope: appended to ``--localisation``'s help where a script runs other
             methods beside the estimator, e.g. "ours and late fusion".
@@ -55,6 +57,15 @@ def add_run_options(
             "agrees with; components: each of the reference's most probable ones, the most "
             "confident estimate kept; two-view-components: each of those the query agrees "
             f"with best, the most confident kept){_scope(localisation_scope)}",
+        )
+        parser.add_argument(
+            "--localisation-scale",
+            type=float,
+            default=1.0,
+            metavar="SCALE",
+            help="localise on the whole image resized to SCALE times the network's input size "
+            "(1: the size it was trained at; 2: far objects twice as large)"
+            f"{_scope(localisation_scope)}",
         )
     if depth_hypotheses:
         parser.add_argument(
@@ -77,7 +88,8 @@ def run_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> di
     """The parsed run-time options as keyword arguments (the keys the parser has).
 
     Returns:
-        ``{"precision": str[, "localisation": str][, "depth_hypotheses": tuple[float, ...]]}``,
+        ``{"precision": str[, "localisation": str, "localisation_scale": float]
+        [, "depth_hypotheses": tuple[float, ...]]}``,
         the keywords of ``load_estimator`` and ``EvalConfig``.
 
     Raises:
@@ -86,6 +98,13 @@ def run_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> di
     out = {"precision": args.precision}
     if hasattr(args, "localisation"):
         out["localisation"] = args.localisation
+    if hasattr(args, "localisation_scale"):
+        try:
+            out["localisation_scale"] = check_localisation_scale(
+                args.localisation_scale, name="--localisation-scale"
+            )
+        except ValueError as e:
+            parser.error(str(e))
     if hasattr(args, "depth_hypotheses"):
         try:
             out["depth_hypotheses"] = check_depth_hypotheses(

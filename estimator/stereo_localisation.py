@@ -45,6 +45,7 @@ __all__ = [
     "PIXEL_SIZE",
     "StereoSpec",
     "check_localisation",
+    "check_localisation_scale",
     "fused_center",
     "match_regions",
     "pair_scores",
@@ -71,6 +72,27 @@ def check_localisation(localisation: str) -> str:
     if localisation not in LOCALISATIONS:
         raise ValueError(f"localisation: expected one of {LOCALISATIONS}, got {localisation!r}")
     return localisation
+
+
+MAX_LOCALISATION_SCALE = 8.0
+"""The largest ``localisation_scale`` accepted (the whole image at 8x the config size)."""
+
+
+def check_localisation_scale(scale: float, name: str = "localisation_scale") -> float:
+    """``scale`` as a float, or a ``ValueError`` naming ``name`` unless in (0, 8].
+
+    The whole-image localisation runs at ``scale`` times the network's input size
+    (``TwoViewEstimator.localisation_size``): 1 is the size it was trained at; 2 shows an
+    object twice as far away as large as at 1 (the real LM-O frames are 0.75-1.44 m away, the
+    renders' cameras 0.30-1.30 m).
+    """
+    try:
+        v = float(scale)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number in (0, 8], got {scale!r}") from None
+    if not (np.isfinite(v) and 0 < v <= MAX_LOCALISATION_SCALE):
+        raise ValueError(f"{name}: expected a number in (0, 8], got {scale!r}")
+    return v
 
 
 PIXEL_SIZE = (160, 120)

@@ -79,7 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     if a.figure:
         first = list({v.ref: v for v in reversed(views)}.values())[::-1]  # one per reference
-        title = f"{obj.name}: {a.estimator}, {a.localisation} localisation"
+        scale = f"x{a.localisation_scale:g}"
+        title = f"{obj.name}: {a.estimator}, {a.localisation} localisation at {scale}"
         plot_localisations(first[: a.figure_frames], a.figure, title)
         print(f"  figure          : {a.figure}")
     if a.json:

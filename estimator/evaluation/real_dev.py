@@ -70,12 +70,13 @@ class LocalisationView(NamedTuple):
 
     Attributes:
         ref: reference image id.
-        rgb: (H, W, 3) uint8 reference image at the estimator's input size.
+        rgb: (H, W, 3) uint8 reference image at the localisation size (the estimator's
+            input size times its ``localisation_scale``).
         prob: (H, W) mask probability of the localisation.
         silhouette: (H, W) bool, the object's full silhouette at the true pose.
-        center_true: (2,) projected object centre, pixels at (W, H).
-        centroid: (2,) the chosen component's centroid (the initial centre projected), or
-            None where nothing was found.
+        center_true: (2,) projected object centre, pixels of ``prob``.
+        centroid: (2,) the chosen component's centroid (the initial centre projected),
+            pixels of ``prob``, or None where nothing was found.
     """
 
     ref: int
@@ -151,7 +152,8 @@ def evaluate_real_pairs(
             loc = estimator.localise(ref.rgb, ref.K)
         h, w = ref.rgb.shape[:2]
         K_net = scale_intrinsics(ref.K, W / w, H / h)
-        sil = silhouette(obj, m_ref.T_cam_obj, K_net, (W, H))
+        mh, mw = loc.prob.shape  # the localisation size (the estimator's localisation_scale)
+        sil = silhouette(obj, m_ref.T_cam_obj, scale_intrinsics(ref.K, mw / w, mh / h), (mw, mh))
         pred = loc.prob > 0.5
         union = np.logical_or(pred, sil).sum()
         iou = float(np.logical_and(pred, sil).sum() / union) if union else 0.0
@@ -170,9 +172,17 @@ def evaluate_real_pairs(
             else float("inf")
         )
         if views is not None:
-            small = cv2.resize(ref.rgb, (W, H), interpolation=cv2.INTER_AREA)
+            small = cv2.resize(ref.rgb, (mw, mh), interpolation=cv2.INTER_AREA)
+            to_mask = np.array([mw / W, mh / H])  # config pixels -> mask pixels
             views.append(
-                LocalisationView(int(p["ref"]), small, loc.prob, sil, uv_true[0], centroid)
+                LocalisationView(
+                    int(p["ref"]),
+                    small,
+                    loc.prob,
+                    sil,
+                    (uv_true[0] + 0.5) * to_mask - 0.5,
+                    None if centroid is None else (centroid + 0.5) * to_mask - 0.5,
+                )
             )
         err = scorer.error(est.T_ref_obj, m_ref.T_cam_obj)
         out.append(

@@ -232,6 +232,7 @@ def run_evaluation(
                 models_dir=models,
                 precision=config.precision,
                 localisation=config.localisation,
+                localisation_scale=config.localisation_scale,
                 depth_hypotheses=config.depth_hypotheses,  # ours only; baselines ignore it
             )
             if not is_kind(net):

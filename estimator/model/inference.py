@@ -109,23 +109,27 @@ def encode_view(model: TwoViewEstimator, rgb: np.ndarray) -> ViewFeatures:
 def localise(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray) -> Localisation:
     """Find the object on a whole image: its mask, its largest component, the initial centre.
 
+    The image is resized to ``model.localisation_size`` (the input size times
+    ``model.localisation_scale``) and segmented.
+
     Args:
         model: the estimator.
         rgb: (H, W, 3) uint8 image of any size.
         K: (3, 3) intrinsics of it.
 
     Returns:
-        Localisation (mask probabilities at the config size, the component, the centre);
-        ``region`` is None when fewer than ``config.min_mask_pixels`` pixels have p > 0.5.
+        Localisation (mask probabilities at the localisation size, the component, the
+        centre); ``region`` is None when fewer pixels have p > 0.5 than
+        ``config.min_mask_pixels`` scaled to that size (:func:`_min_pixels`).
     """
     rgb = check_rgb("rgb", rgb)
     K = check_K(K, rgb.shape)
-    small, K_small = resize_with_K(rgb, K, model.image_size)
+    small, K_small = resize_with_K(rgb, K, model.localisation_size)
     with _EvalMode(model):
         seg = model.features(normalize_rgb(small).to(_device(model))).seg_logits
     prob = torch.sigmoid(seg[0, 0].float()).cpu().numpy()
     region = roi.mask_region(prob)
-    if region is not None and region.pixels < model.config.min_mask_pixels:
+    if region is not None and region.pixels < _min_pixels(model, prob):
         region = None
     if region is None:
         pp = K_small[:2, 2][None]
@@ -133,6 +137,12 @@ def localise(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray) -> Localis
     else:
         center = roi.center_from_region(region, K_small, model.roi_spec)
     return Localisation(prob, region, center, K_small)
+
+
+def _min_pixels(model: TwoViewEstimator, prob: np.ndarray) -> float:
+    """``config.min_mask_pixels`` (counted at the input size) at the size of ``prob`` (H, W)."""
+    W, H = model.image_size
+    return model.config.min_mask_pixels * prob.shape[0] * prob.shape[1] / (W * H)
 
 
 def _encode_crop(
@@ -259,7 +269,8 @@ def stereo_component_references(
         return [ref]
     q_loc = localise(model, query.rgb, query.K)
     q_regions = _mask_components(model, q_loc.prob, spec.max_regions)
-    args = (loc.K, q_loc.K, T_query_ref, model.roi_spec, model.image_size, spec)
+    size = (loc.prob.shape[1], loc.prob.shape[0])  # both masks at model.localisation_size
+    args = (loc.K, q_loc.K, T_query_ref, model.roi_spec, size, spec)
     starts = []
     for i, j in rank_regions(regions, q_regions, *args)[: max(int(limit), 1)]:
         if i == 0 and j is None:
@@ -332,9 +343,10 @@ def component_references(
 def _mask_components(model: TwoViewEstimator, prob: np.ndarray, limit: int) -> list[roi.Region]:
     """The (H, W) mask ``prob``'s components of at least ``config.min_mask_pixels`` pixels.
 
-    Of its ``limit`` most probable ones (``roi.mask_regions``), the most probable first.
+    The pixels counted at the input size (:func:`_min_pixels`); of its ``limit`` most
+    probable ones (``roi.mask_regions``), the most probable first.
     """
-    min_px = model.config.min_mask_pixels
+    min_px = _min_pixels(model, prob)
     return [r for r in roi.mask_regions(prob, limit=limit) if r.pixels >= min_px]
 
 

@@ -50,7 +50,7 @@ from estimator.model.records import (
     RoiView,
 )
 from estimator.roi import RoiSpec
-from estimator.stereo_localisation import check_localisation
+from estimator.stereo_localisation import check_localisation, check_localisation_scale
 from estimator.types import Estimate, Reference, View
 
 __all__ = ["TwoViewEstimator"]
@@ -126,6 +126,10 @@ class TwoViewEstimator(nn.Module):
         those the query agrees with best, from its two-view centre, the most confident kept,
         ``inference.stereo_component_references``); a run-time setting
         (:meth:`set_localisation`), not saved with the weights."""
+        self.localisation_scale = 1.0
+        """The whole-image localisation runs at this multiple of the input size
+        (:attr:`localisation_size`; 1: the size the segmentation was trained at); a run-time
+        setting (:meth:`set_localisation_scale`), not saved with the weights."""
         self.depth_hypotheses = depth_hypotheses_lib.DEFAULT
         """Factors of the initial centre's depth to estimate at, the most confident kept
         (``estimator.depth_hypotheses``); a run-time setting (:meth:`set_depth_hypotheses`)."""
@@ -138,6 +142,13 @@ class TwoViewEstimator(nn.Module):
     def image_size(self) -> tuple[int, int]:
         """(W, H) of the network input, pixels."""
         return self.config.image_width, self.config.image_height
+
+    @property
+    def localisation_size(self) -> tuple[int, int]:
+        """(W, H) the whole image is resized to for the localisation, pixels (at least 8 x 8)."""
+        W, H = self.image_size
+        s = self.localisation_scale
+        return max(round(W * s), 8), max(round(H * s), 8)
 
     @property
     def max_query_views(self) -> int | None:
@@ -180,6 +191,23 @@ class TwoViewEstimator(nn.Module):
             self.
         """
         self.localisation = check_localisation(localisation)
+        return self
+
+    def set_localisation_scale(self, scale: float) -> TwoViewEstimator:
+        """Localise on the whole image resized to ``scale`` times the input size.
+
+        Far objects are a few pixels at the input size; at ``scale`` 2 an object at 1.4 m
+        looks as large as one at 0.7 m does at 1. The crops the pose is estimated from are
+        unchanged (``estimator.roi``).
+
+        Args:
+            scale: in (0, 8] (``stereo_localisation.check_localisation_scale``); 1 is the
+                default.
+
+        Returns:
+            self.
+        """
+        self.localisation_scale = check_localisation_scale(scale, "scale")
         return self
 
     def set_depth_hypotheses(self, factors: Sequence[float]) -> TwoViewEstimator:

@@ -110,11 +110,12 @@ class Localisation(NamedTuple):
     """Where the localisation found the object on the whole reference image.
 
     Attributes:
-        prob: (H, W) float32 mask probabilities at the config size.
-        region: the most probable component (``roi.Region``, config-size pixels) or None.
+        prob: (H, W) float32 mask probabilities at the localisation size (the config size
+            times the estimator's ``localisation_scale``).
+        region: the most probable component (``roi.Region``, pixels of ``prob``) or None.
         center_ref: (3,) initial centre, reference camera, metres (the principal point at
             the prior depth when nothing was found).
-        K: (3, 3) intrinsics of ``prob`` (the image's, scaled to the config size).
+        K: (3, 3) intrinsics of ``prob`` (the image's, scaled to the localisation size).
     """
 
     prob: np.ndarray

@@ -406,6 +406,24 @@ def test_bad_settings():
         TabletopEnv(elevation_deg=(30.0, 20.0), **KW)
     with pytest.raises(ValueError, match="localisation"):
         TabletopEnv(localisation="both", **KW)
+    with pytest.raises(ValueError, match="localisation_scale"):
+        TabletopEnv(localisation_scale=0.0, **KW)
+
+
+def test_a_localisation_scale_reaches_the_shipped_estimator():
+    from tests.conftest import REPO
+
+    ckpt = REPO / "checkpoints" / "estimator-mug.pt"
+    env = TabletopEnv(estimator=str(ckpt), localisation_scale=2)
+    try:
+        W, H = env.estimator.image_size
+        assert env.estimator.localisation_scale == 2.0
+        assert env.estimator.localisation_size == (2 * W, 2 * H)
+        env.reset(seed=3_200_001)
+        _, reward, _, _, info = env.step(np.array([0.15, 0.0, 0.0], np.float32))
+        assert np.isfinite(reward) and np.isfinite(info["add"])
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("localisation", ["two-view", "components", "two-view-components"])

@@ -21,6 +21,7 @@ def test_the_defaults_are_the_estimators_own_and_only_the_asked_flags_exist():
     assert run_options(p, a) == {
         "precision": "auto",
         "localisation": "reference",
+        "localisation_scale": 1.0,
         "depth_hypotheses": (1.0,),
     }
     p, a = _parse(["--precision", "fp32"])
@@ -59,6 +60,7 @@ def test_every_script_takes_its_run_options_from_the_one_definition(script, flag
     out = capsys.readouterr().out
     for flag in {"--precision", "--localisation", "--depth-hypotheses"}:
         assert (flag in out) == (flag in flags), (script, flag)
+    assert ("--localisation-scale" in out) == ("--localisation" in flags), script
     if script == "evaluate_estimator":  # the hypotheses are ours alone; the baselines localise
         flat = " ".join(out.split())
         assert "ours only" in flat and "ours and late fusion" in flat
