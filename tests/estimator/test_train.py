@@ -412,8 +412,10 @@ def test_the_realism_configs_differ_from_their_base_only_in_data_object_and_run(
 def test_the_fine_tuning_configs_start_from_the_shipped_model_on_both_renders():
     """Realism fine-tuning starts from the object's shipped model and keeps its plain renders in
     the mix (and in validation), so what the shipped model does on them is not trained away."""
-    for p in sorted((REPO / "configs").glob("estimator_finetune_realism_lmo_*.yaml")):
-        name = p.stem.removeprefix("estimator_finetune_realism_lmo_")
+    configs = sorted((REPO / "configs").glob("estimator_finetune_*_lmo_*.yaml"))
+    assert len(configs) == 8 + 1, [p.name for p in configs]  # eight, and the eggbox's 3:1
+    for p in configs:
+        name = p.stem.split("_lmo_")[1]
         cfg = load_config(p)
         assert cfg.init_from == f"checkpoints/estimator-lmo-{name}.pt", p.name
         assert (REPO / cfg.init_from).is_file(), cfg.init_from
@@ -422,3 +424,8 @@ def test_the_fine_tuning_configs_start_from_the_shipped_model_on_both_renders():
             assert any(d.startswith(plain) for d in splits), (p.name, splits)
             assert any(d.startswith(realism) for d in splits), (p.name, splits)
         assert cfg.estimator.get("feature_encoder", "resnet") == "resnet", p.name
+        n_plain = sum(d.startswith(plain) for d in cfg.data)
+        n_realism = sum(d.startswith(realism) for d in cfg.data)
+        ratio = 3 if "_plain3_" in p.name else 1  # plain pairs drawn to each realism pair
+        assert n_plain == ratio * n_realism, (p.name, cfg.data)
+        assert len(set(cfg.data)) == 4 and len(cfg.val_data) == 2, p.name
