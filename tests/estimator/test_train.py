@@ -429,3 +429,26 @@ def test_the_fine_tuning_configs_start_from_the_shipped_model_on_both_renders():
         ratio = 3 if "_plain3_" in p.name else 1  # plain pairs drawn to each realism pair
         assert n_plain == ratio * n_realism, (p.name, cfg.data)
         assert len(set(cfg.data)) == 4 and len(cfg.val_data) == 2, p.name
+
+
+def test_the_lite_fine_tuning_configs_start_from_the_realism_candidates_on_both_renders():
+    """The Lite0 realism candidates fine-tuned on plain + realism renders keep their encoder and
+    start from the candidate file that was measured."""
+    import yaml
+
+    configs = sorted((REPO / "configs").glob("estimator_lite_finetune_lmo_*.yaml"))
+    assert configs
+    for p in configs:
+        name = p.stem.removeprefix("estimator_lite_finetune_lmo_")
+        own = yaml.safe_load(p.read_text())
+        assert set(own) == {"base", "data", "val_data", "obj_id", "init_from", "out_dir"}, p.name
+        cfg = load_config(p)
+        assert cfg.init_from == f"checkpoints/candidates/estimator-realism-lmo-{name}.pt", p.name
+        assert (REPO / cfg.init_from).is_file(), cfg.init_from
+        assert cfg.estimator["feature_encoder"] == "efficientnet_lite0", p.name
+        plain, realism = f"data/lmo-{name}-wild/", f"data/lmo-{name}-wild-realism/"
+        assert sum(d.startswith(plain) for d in cfg.data) == 2, p.name
+        assert sum(d.startswith(realism) for d in cfg.data) == 2, p.name
+        assert {d.split("/")[1] for d in cfg.val_data} == {f"lmo-{name}-wild",
+                                                          f"lmo-{name}-wild-realism"}  # fmt: skip
+        assert cfg.steps == 2000 and cfg.warmup_steps == 50, p.name

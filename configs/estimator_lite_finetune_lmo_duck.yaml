@@ -1,0 +1,11 @@
+# Plain + realism fine-tuning (issue 16; opt-in, not shipped) of the LM-O duck's Lite0 realism candidate
+# (obj_id 9): 2000 steps on its plain and realism renders mixed (configs/base/estimator_lite_finetune_lmo.yaml).
+#
+# Data as configs/estimator_finetune_realism_lmo_duck.yaml says; train (resumable; ~16 min in bf16):
+#   .venv/bin/python scripts/train_estimator.py --config configs/estimator_lite_finetune_lmo_duck.yaml [--resume]
+base: base/estimator_lite_finetune_lmo.yaml    # the recipe's every other setting
+data: [data/lmo-duck-wild/train, data/lmo-duck-wild/train_occluded, data/lmo-duck-wild-realism/train, data/lmo-duck-wild-realism/train_occluded]
+val_data: [data/lmo-duck-wild/val, data/lmo-duck-wild-realism/val]
+obj_id: 9
+init_from: checkpoints/candidates/estimator-realism-lmo-duck.pt
+out_dir: runs/estimator-lite-ft-mix-lmo-duck
