@@ -39,7 +39,9 @@ ENTRIES = {
 }
 MODELS = sorted(name for name in ENTRIES if name.endswith(".pt"))
 NAME = re.compile(
-    r"^(estimator|estimator-nview|pvnet|estimator-realism|estimator-finetune-realism|pvnet-realism)-(mug|lmo-(?P<lmo>[a-z]+))\.pt$"
+    r"^(estimator|estimator-nview|pvnet|estimator-realism|estimator-finetune-realism"
+    r"|estimator-finetune-plain3|estimator-lite-finetune|pvnet-realism)"
+    r"-(mug|lmo-(?P<lmo>[a-z]+))\.pt$"
 )
 
 
@@ -76,10 +78,12 @@ def test_every_shipped_model_loads_for_the_object_its_name_and_config_say(name):
 
     match = NAME.match(Path(name).name)
     assert match, (
-        f"{name}: expected <estimator|estimator-nview|pvnet>[-realism|-finetune-realism]"
+        f"{name}: expected <estimator|estimator-nview|pvnet>[-realism|-finetune-realism|"
+        "-finetune-plain3|-lite-finetune]"
         "-<mug|lmo-NAME>.pt"
     )
-    assert ("-realism-" in name) == name.startswith(f"{CANDIDATES}/"), "realism: candidates only"
+    candidate_kind = "-realism-" in name or "-finetune-" in name or "-lite-" in name
+    assert candidate_kind == name.startswith(f"{CANDIDATES}/"), "realism: candidates only"
     model = TwoViewEstimator.load(CHECKPOINTS / name)
     config = yaml.safe_load((REPO / ENTRIES[name]["config"]).read_text())
     obj = model.object_model
