@@ -86,22 +86,12 @@ def load_estimator(
     Raises:
         ValueError: for an unknown spec, a missing or foreign file, or another object.
     """
-    if precision is not None:
-        from estimator.precision import check_precision
-
-        check_precision(precision)  # a clear error for a bad value, whatever the estimator
-    if localisation is not None:
-        from estimator.stereo_localisation import check_localisation
-
-        check_localisation(localisation)  # a clear error for a bad value, whatever the estimator
-    if localisation_scale is not None:
-        from estimator.stereo_localisation import check_localisation_scale
-
-        localisation_scale = check_localisation_scale(localisation_scale)
-    if depth_hypotheses is not None:
-        from estimator.depth_hypotheses import check_depth_hypotheses
-
-        depth_hypotheses = check_depth_hypotheses(depth_hypotheses)
+    settings = _checked_run_settings(  # a clear error for a bad value, whatever the estimator
+        precision=precision,
+        localisation=localisation,
+        localisation_scale=localisation_scale,
+        depth_hypotheses=depth_hypotheses,
+    )
     if isinstance(spec, str) and spec == ANALYTIC:
         if object_model is None:
             raise ValueError("object_model: the analytic surrogate needs the target object")
@@ -123,23 +113,25 @@ def load_estimator(
         )
     if object_model is not None:
         check_same_object(est, object_model)
-    if precision is not None:
-        set_precision = getattr(est, "set_precision", None)  # networks only
-        if set_precision is not None:
-            set_precision(precision)
-    if localisation is not None:
-        set_localisation = getattr(est, "set_localisation", None)  # networks only
-        if set_localisation is not None:
-            set_localisation(localisation)
-    if localisation_scale is not None:
-        set_scale = getattr(est, "set_localisation_scale", None)  # networks only
-        if set_scale is not None:
-            set_scale(localisation_scale)
-    if depth_hypotheses is not None:
-        set_depth_hypotheses = getattr(est, "set_depth_hypotheses", None)  # networks only
-        if set_depth_hypotheses is not None:
-            set_depth_hypotheses(depth_hypotheses)
+    set_run_settings = getattr(est, "set_run_settings", None)  # networks only
+    if set_run_settings is not None:
+        set_run_settings(**settings)
     return est
+
+
+def _checked_run_settings(**settings: Any) -> dict[str, Any]:
+    """The run-time settings given (not None), each checked (``ValueError`` naming it)."""
+    from estimator.depth_hypotheses import check_depth_hypotheses
+    from estimator.precision import check_precision
+    from estimator.stereo_localisation import check_localisation, check_localisation_scale
+
+    checks = {
+        "precision": check_precision,
+        "localisation": check_localisation,
+        "localisation_scale": check_localisation_scale,
+        "depth_hypotheses": check_depth_hypotheses,
+    }
+    return {k: checks[k](v) for k, v in settings.items() if v is not None}
 
 
 def _load_checkpoint_file(

@@ -98,18 +98,14 @@ def run_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> di
     out = {"precision": args.precision}
     if hasattr(args, "localisation"):
         out["localisation"] = args.localisation
-    if hasattr(args, "localisation_scale"):
-        try:
-            out["localisation_scale"] = check_localisation_scale(
-                args.localisation_scale, name="--localisation-scale"
-            )
-        except ValueError as e:
-            parser.error(str(e))
-    if hasattr(args, "depth_hypotheses"):
-        try:
-            out["depth_hypotheses"] = check_depth_hypotheses(
-                args.depth_hypotheses, name="--depth-hypotheses"
-            )
-        except ValueError as e:
-            parser.error(str(e))
+    checked = (
+        ("localisation_scale", check_localisation_scale, "--localisation-scale"),
+        ("depth_hypotheses", check_depth_hypotheses, "--depth-hypotheses"),
+    )
+    for key, check, flag in checked:
+        if hasattr(args, key):
+            try:
+                out[key] = check(getattr(args, key), name=flag)
+            except ValueError as e:
+                parser.error(str(e))
     return out

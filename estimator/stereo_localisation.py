@@ -86,12 +86,13 @@ def check_localisation_scale(scale: float, name: str = "localisation_scale") -> 
     object twice as far away as large as at 1 (the real LM-O frames are 0.75-1.44 m away, the
     renders' cameras 0.30-1.30 m).
     """
+    expected = f"{name}: expected a number in (0, {MAX_LOCALISATION_SCALE:g}], got {scale!r}"
     try:
         v = float(scale)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a number in (0, 8], got {scale!r}") from None
+        raise ValueError(expected) from None
     if not (np.isfinite(v) and 0 < v <= MAX_LOCALISATION_SCALE):
-        raise ValueError(f"{name}: expected a number in (0, 8], got {scale!r}")
+        raise ValueError(expected)
     return v
 
 

@@ -45,10 +45,7 @@ def _variant(estimator: TwoViewEstimator, **changes: Any) -> TwoViewEstimator:
     missing, _ = model.load_state_dict(estimator.state_dict(), strict=False)
     if missing:
         raise RuntimeError(f"ablation {changes}: weights missing for {missing[:3]}")
-    model.set_precision(estimator.precision_request)
-    model.set_localisation(estimator.localisation)
-    model.set_localisation_scale(estimator.localisation_scale)
-    model.set_depth_hypotheses(estimator.depth_hypotheses)
+    model.set_run_settings(**estimator.run_settings())
     return model.to(estimator.keypoints_obj.device).eval()
 
 

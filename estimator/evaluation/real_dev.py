@@ -153,7 +153,7 @@ def evaluate_real_pairs(
         h, w = ref.rgb.shape[:2]
         K_net = scale_intrinsics(ref.K, W / w, H / h)
         mh, mw = loc.prob.shape  # the localisation size (the estimator's localisation_scale)
-        sil = silhouette(obj, m_ref.T_cam_obj, scale_intrinsics(ref.K, mw / w, mh / h), (mw, mh))
+        sil = silhouette(obj, m_ref.T_cam_obj, loc.K, (mw, mh))
         pred = loc.prob > 0.5
         union = np.logical_or(pred, sil).sum()
         iou = float(np.logical_and(pred, sil).sum() / union) if union else 0.0
@@ -173,17 +173,11 @@ def evaluate_real_pairs(
         )
         if views is not None:
             small = cv2.resize(ref.rgb, (mw, mh), interpolation=cv2.INTER_AREA)
-            to_mask = np.array([mw / W, mh / H])  # config pixels -> mask pixels
-            views.append(
-                LocalisationView(
-                    int(p["ref"]),
-                    small,
-                    loc.prob,
-                    sil,
-                    (uv_true[0] + 0.5) * to_mask - 0.5,
-                    None if centroid is None else (centroid + 0.5) * to_mask - 0.5,
-                )
-            )
+            in_mask = None  # the chosen component's centroid, pixels of the mask
+            if enc.features is not None:
+                in_mask = project(np.asarray(enc.center_ref)[None], loc.K)[0][0]
+            uv_mask = project(c_true, loc.K)[0][0]
+            views.append(LocalisationView(int(p["ref"]), small, loc.prob, sil, uv_mask, in_mask))
         err = scorer.error(est.T_ref_obj, m_ref.T_cam_obj)
         out.append(
             RealPairResult(

@@ -210,6 +210,42 @@ class TwoViewEstimator(nn.Module):
         self.localisation_scale = check_localisation_scale(scale, "scale")
         return self
 
+    def run_settings(self) -> dict[str, Any]:
+        """The run-time settings, not saved with the weights (:meth:`set_run_settings`'s keywords).
+
+        Returns:
+            ``{"precision", "localisation", "localisation_scale", "depth_hypotheses"}`` as set.
+        """
+        return {
+            "precision": self.precision_request,
+            "localisation": self.localisation,
+            "localisation_scale": self.localisation_scale,
+            "depth_hypotheses": self.depth_hypotheses,
+        }
+
+    def set_run_settings(
+        self,
+        *,
+        precision: str | None = None,
+        localisation: str | None = None,
+        localisation_scale: float | None = None,
+        depth_hypotheses: Sequence[float] | None = None,
+    ) -> TwoViewEstimator:
+        """Set the given run-time settings (None keeps one as it is), each by its own setter.
+
+        Returns:
+            self.
+        """
+        if precision is not None:
+            self.set_precision(precision)
+        if localisation is not None:
+            self.set_localisation(localisation)
+        if localisation_scale is not None:
+            self.set_localisation_scale(localisation_scale)
+        if depth_hypotheses is not None:
+            self.set_depth_hypotheses(depth_hypotheses)
+        return self
+
     def set_depth_hypotheses(self, factors: Sequence[float]) -> TwoViewEstimator:
         """Estimate at several initial depths, ``factor * centre``, and keep the most confident.
 
