@@ -11,6 +11,9 @@ pairs, read as ``View`` objects at their native size.
 ``run``          :func:`evaluate_split`, :func:`run_evaluation`
 ``tables``       Table I-III (:class:`Table`)
 ``figures``      Fig. 4 (accuracy vs occlusion / baseline), Fig. 5 (hard cases)
+``intervals``    bootstrap intervals over scenes, paired differences
+``compare``      two evaluations on their shared pairs
+``selection``    a choice among evaluations, cross-validated over groups of pairs
 ===============  ==============================================================
 """
 

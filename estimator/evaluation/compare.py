@@ -18,7 +18,7 @@ import numpy as np
 
 from estimator.evaluation.intervals import Interval, bootstrap_mean, paired_difference
 
-__all__ = ["Comparison", "compare", "load_per_pair", "pair_key"]
+__all__ = ["Comparison", "compare", "load_per_pair", "pair_key", "resampling_group"]
 
 
 class Comparison(NamedTuple):
@@ -75,6 +75,15 @@ def pair_key(r: Mapping[str, Any]) -> tuple:
     return (
         r.get("dataset", ""), r["split"], r["obj_id"], r["scene_id"], r["im_id"], r["im_id_query"]
     )  # fmt: skip
+
+
+def resampling_group(r: Mapping[str, Any]) -> tuple:
+    """The bootstrap's resampling unit of a pair: dataset, split and ``PairResult.group``.
+
+    ``group`` labels the pairs that share images (the real pairs of one connected set of
+    frames); where a record has none, its scene.
+    """
+    return (r.get("dataset", ""), r["split"], str(r.get("group") or r["scene_id"]))
 
 
 def compare(

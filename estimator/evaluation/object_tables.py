@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.evaluation.compare import pair_key
+from estimator.evaluation.compare import pair_key, resampling_group
 from estimator.evaluation.config import EvalConfig
 from estimator.evaluation.intervals import Interval, bootstrap_mean, mean_over_strata
 from estimator.evaluation.methods import METHODS
@@ -56,13 +56,8 @@ def number(x: Any) -> float:
     return float(x)
 
 
-def _scene(r: Record) -> tuple:
-    """The bootstrap's resampling unit: ``PairResult.group`` (the scene when absent)."""
-    return (r.get("dataset", ""), r["split"], str(r.get("group") or r["scene_id"]))
-
-
 def _interval(values: Sequence[float], sel: Sequence[Record], by_object: bool) -> Interval:
-    groups = [_scene(r) for r in sel]
+    groups = [resampling_group(r) for r in sel]
     if by_object:
         return mean_over_strata(values, groups, [r["obj_name"] for r in sel])
     return bootstrap_mean(values, groups)
