@@ -82,7 +82,9 @@ localisation         None                           which views pick a network's
                                                     ("reference")
 localisation_scale   None                           a network localises on the whole image
                                                     at this multiple of its input size, in
-                                                    (0, 8]; None keeps its own (1)
+                                                    (0, 8], or at each of several (a
+                                                    components localisation); None keeps
+                                                    its own (1)
 depth_hypotheses     None                           factors of a network's initial depth to
                                                     estimate at, the most confident kept
                                                     (``estimator.depth_hypotheses``, e.g.
@@ -213,7 +215,7 @@ class TabletopEnv(gym.Env):
         analytic_config: AnalyticConfig | None = None,
         precision: str | None = None,
         localisation: str | None = None,
-        localisation_scale: float | None = None,
+        localisation_scale: float | Sequence[float] | None = None,
         depth_hypotheses: Sequence[float] | None = None,
         scene_reuse: int = 1,
         object_units: str = "m",

@@ -51,7 +51,7 @@ def load_estimator(
     map_location: str = "cpu",
     precision: str | None = None,
     localisation: str | None = None,
-    localisation_scale: float | None = None,
+    localisation_scale: float | Sequence[float] | None = None,
     depth_hypotheses: Sequence[float] | None = None,
 ) -> PoseEstimator:
     """Load or build an estimator from a spec (see the module docstring).
@@ -74,8 +74,9 @@ def load_estimator(
             object's mask component (``TwoViewEstimator.set_localisation``); None keeps the
             estimator's own (``"reference"`` for a loaded checkpoint). The surrogate ignores it.
         localisation_scale: the whole-image localisation at this multiple of the network's
-            input size, in (0, 8] (``TwoViewEstimator.set_localisation_scale``); None keeps
-            the estimator's own (1). The surrogate ignores it.
+            input size, in (0, 8], or at each of several (under a components localisation;
+            ``TwoViewEstimator.set_localisation_scale``); None keeps the estimator's own (1).
+            The surrogate ignores it.
         depth_hypotheses: factors of the initial centre's depth to estimate at, the most
             confident kept (``TwoViewEstimator.set_depth_hypotheses``, e.g. ``(0.8, 1.0,
             1.25)``); None keeps the estimator's own (``(1.0,)``). The surrogate ignores it.

@@ -20,7 +20,11 @@ import argparse
 
 from estimator.depth_hypotheses import check_depth_hypotheses
 from estimator.precision import PRECISIONS
-from estimator.stereo_localisation import LOCALISATIONS, check_localisation_scale
+from estimator.stereo_localisation import (
+    LOCALISATIONS,
+    check_localisation_scale,
+    check_scales_and_localisation,
+)
 
 
 def add_run_options(
@@ -61,10 +65,12 @@ def add_run_options(
         parser.add_argument(
             "--localisation-scale",
             type=float,
-            default=1.0,
+            nargs="+",
+            default=[1.0],
             metavar="SCALE",
             help="localise on the whole image resized to SCALE times the network's input size "
-            "(1: the size it was trained at; 2: far objects twice as large)"
+            "(1: the size it was trained at; 2: far objects twice as large); several, e.g. "
+            "1 2 3: the components localisations try the components of each"
             f"{_scope(localisation_scope)}",
         )
     if depth_hypotheses:
@@ -88,12 +94,13 @@ def run_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> di
     """The parsed run-time options as keyword arguments (the keys the parser has).
 
     Returns:
-        ``{"precision": str[, "localisation": str, "localisation_scale": float]
+        ``{"precision": str[, "localisation": str, "localisation_scale": float | tuple]
         [, "depth_hypotheses": tuple[float, ...]]}``,
         the keywords of ``load_estimator`` and ``EvalConfig``.
 
     Raises:
-        SystemExit: (argparse's error) a depth factor out of range, naming the flag.
+        SystemExit: (argparse's error) a depth factor or a scale out of range, or several
+            scales with a one-component localisation, naming the flag.
     """
     out = {"precision": args.precision}
     if hasattr(args, "localisation"):
@@ -108,4 +115,11 @@ def run_options(parser: argparse.ArgumentParser, args: argparse.Namespace) -> di
                 out[key] = check(getattr(args, key), name=flag)
             except ValueError as e:
                 parser.error(str(e))
+    if "localisation" in out and "localisation_scale" in out:
+        try:
+            check_scales_and_localisation(
+                out["localisation_scale"], out["localisation"], "--localisation-scale"
+            )
+        except ValueError as e:
+            parser.error(str(e))
     return out

@@ -45,7 +45,10 @@ __all__ = [
     "PIXEL_SIZE",
     "StereoSpec",
     "check_localisation",
+    "MULTI_SCALE_LOCALISATIONS",
     "check_localisation_scale",
+    "check_scales_and_localisation",
+    "localisation_scales",
     "fused_center",
     "match_regions",
     "pair_scores",
@@ -78,22 +81,64 @@ MAX_LOCALISATION_SCALE = 8.0
 """The largest ``localisation_scale`` accepted (the whole image at 8x the config size)."""
 
 
-def check_localisation_scale(scale: float, name: str = "localisation_scale") -> float:
-    """``scale`` as a float, or a ``ValueError`` naming ``name`` unless in (0, 8].
+def check_localisation_scale(
+    scale: float | Sequence[float], name: str = "localisation_scale"
+) -> float | tuple[float, ...]:
+    """``scale`` checked: a float, or a tuple of distinct ones; ``ValueError`` naming ``name``.
 
     The whole-image localisation runs at ``scale`` times the network's input size
     (``TwoViewEstimator.localisation_size``): 1 is the size it was trained at; 2 shows an
     object twice as far away as large as at 1 (the real LM-O frames are 0.75-1.44 m away, the
-    renders' cameras 0.30-1.30 m).
+    renders' cameras 0.30-1.30 m). Several scales (``(1, 2, 3)``) localise at each, and the
+    ``"components"`` and ``"two-view-components"`` localisations try the components of every
+    one (:func:`check_scales_and_localisation`); a one-element sequence is that scale.
+
+    Returns:
+        One float for one scale, else a tuple of floats in the order given.
     """
-    expected = f"{name}: expected a number in (0, {MAX_LOCALISATION_SCALE:g}], got {scale!r}"
+    expected = (
+        f"{name}: expected a number in (0, {MAX_LOCALISATION_SCALE:g}] or a non-empty sequence "
+        f"of distinct ones, got {scale!r}"
+    )
+    values = scale if isinstance(scale, (list, tuple, np.ndarray)) else [scale]
     try:
-        v = float(scale)
+        out = [float(v) for v in np.asarray(values, dtype=object).ravel()]
     except (TypeError, ValueError):
         raise ValueError(expected) from None
-    if not (np.isfinite(v) and 0 < v <= MAX_LOCALISATION_SCALE):
+    ok = out and len(set(out)) == len(out)
+    if not ok or not all(np.isfinite(v) and 0 < v <= MAX_LOCALISATION_SCALE for v in out):
         raise ValueError(expected)
-    return v
+    return out[0] if len(out) == 1 else tuple(out)
+
+
+def localisation_scales(scale: float | Sequence[float]) -> tuple[float, ...]:
+    """A checked ``localisation_scale`` as a tuple (one element for one scale)."""
+    return scale if isinstance(scale, tuple) else (float(scale),)
+
+
+MULTI_SCALE_LOCALISATIONS = ("components", "two-view-components")
+"""The localisations that try several components, and so the components of several scales."""
+
+
+def check_scales_and_localisation(
+    scale: float | tuple[float, ...], localisation: str, name: str = "localisation_scale"
+) -> None:
+    """``ValueError`` naming ``name`` for several scales under a one-component localisation.
+
+    ``"reference"`` and ``"two-view"`` start from one component, so there is no way to try
+    those of several scales; ``"components"`` and ``"two-view-components"`` pool them.
+
+    Args:
+        scale: a checked ``localisation_scale`` (:func:`check_localisation_scale`).
+        localisation: a checked localisation.
+        name: the scale's name in the message.
+    """
+    if isinstance(scale, tuple) and localisation not in MULTI_SCALE_LOCALISATIONS:
+        raise ValueError(
+            f"{name}: several scales {scale} need the localisation "
+            f"{' or '.join(map(repr, MULTI_SCALE_LOCALISATIONS))} (their components are tried "
+            f"in turn), got localisation {localisation!r}"
+        )
 
 
 PIXEL_SIZE = (160, 120)

@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     if a.figure:
         first = list({v.ref: v for v in reversed(views)}.values())[::-1]  # one per reference
-        scale = f"x{a.localisation_scale:g}"
+        scale = "x" + "+".join(f"{s:g}" for s in est.localisation_scales)
         title = f"{obj.name}: {a.estimator}, {a.localisation} localisation at {scale}"
         plot_localisations(first[: a.figure_frames], a.figure, title)
         print(f"  figure          : {a.figure}")

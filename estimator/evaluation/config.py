@@ -7,7 +7,11 @@ from dataclasses import dataclass
 from estimator.depth_hypotheses import check_depth_hypotheses
 from estimator.evaluation.methods import METHODS
 from estimator.precision import check_precision
-from estimator.stereo_localisation import check_localisation, check_localisation_scale
+from estimator.stereo_localisation import (
+    check_localisation,
+    check_localisation_scale,
+    check_scales_and_localisation,
+)
 
 __all__ = ["TRUE_CENTRE_METHODS", "EvalConfig"]
 
@@ -44,9 +48,10 @@ class EvalConfig:
     localisation: str = "reference"
     """Which views pick the object's mask component: "reference" or "two-view" (ours and
     late fusion; ``estimator.stereo_localisation``); the monocular baseline has one view."""
-    localisation_scale: float = 1.0
-    """The whole-image localisation at this multiple of the networks' input size (ours and
-    the baselines: ``TwoViewEstimator.set_localisation_scale``)."""
+    localisation_scale: float | tuple[float, ...] = 1.0
+    """The whole-image localisation at this multiple of the networks' input size, or at each
+    of several (a tuple, under a components localisation; ours and the baselines:
+    ``TwoViewEstimator.set_localisation_scale``)."""
     depth_hypotheses: tuple[float, ...] = (1.0,)
     """Factors of the initial centre's depth ours estimates at, keeping the most confident
     (``estimator.depth_hypotheses``); the baselines use the centre as it is."""
@@ -68,6 +73,7 @@ class EvalConfig:
         object.__setattr__(
             self, "localisation_scale", check_localisation_scale(self.localisation_scale)
         )
+        check_scales_and_localisation(self.localisation_scale, self.localisation)
         object.__setattr__(self, "depth_hypotheses", check_depth_hypotheses(self.depth_hypotheses))
         if self.true_centre and not set(self.methods) <= set(TRUE_CENTRE_METHODS):
             others = sorted(set(self.methods) - set(TRUE_CENTRE_METHODS))

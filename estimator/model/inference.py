@@ -106,16 +106,19 @@ def encode_view(model: TwoViewEstimator, rgb: np.ndarray) -> ViewFeatures:
         return model.features(normalize_rgb(a).to(_device(model)))
 
 
-def localise(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray) -> Localisation:
+def localise(
+    model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray, scale: float | None = None
+) -> Localisation:
     """Find the object on a whole image: its mask, its largest component, the initial centre.
 
-    The image is resized to ``model.localisation_size`` (the input size times
-    ``model.localisation_scale``) and segmented.
+    The image is resized to ``model.localisation_size`` (the input size times the first of
+    ``model.localisation_scales``), or to ``scale`` times the input size, and segmented.
 
     Args:
         model: the estimator.
         rgb: (H, W, 3) uint8 image of any size.
         K: (3, 3) intrinsics of it.
+        scale: the multiple of the input size; None: the model's first scale.
 
     Returns:
         Localisation (mask probabilities at the localisation size, the component, the
@@ -124,7 +127,8 @@ def localise(model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray) -> Localis
     """
     rgb = check_rgb("rgb", rgb)
     K = check_K(K, rgb.shape)
-    small, K_small = resize_with_K(rgb, K, model.localisation_size)
+    size = model.localisation_size if scale is None else model.localisation_size_at(scale)
+    small, K_small = resize_with_K(rgb, K, size)
     with _EvalMode(model):
         seg = model.features(normalize_rgb(small).to(_device(model))).seg_logits
     prob = torch.sigmoid(seg[0, 0].float()).cpu().numpy()
@@ -177,7 +181,10 @@ def encode_reference(
     K = check_K(ref.K, rgb.shape, "ref.K")
     loc = None
     if center is None:
-        loc = localise(model, rgb, K)
+        for scale in model.localisation_scales:  # several: the first that finds the object
+            loc = localise(model, rgb, K, scale)
+            if loc.region is not None:
+                break
         if loc.region is None:
             return Reference(ref, loc.center_ref, None)
         center = loc.center_ref
@@ -244,7 +251,9 @@ def stereo_component_references(
     ``"two-view"`` localisation ranks them (``stereo_localisation.rank_regions``), each cut
     around its two-view centre (``fused_center``: the size-given depth fused with the
     triangulated one where it has a partner on the query); the estimate runs from each and
-    the most confident one is kept (:func:`estimate_views`), as under ``"components"``.
+    the most confident one is kept (:func:`estimate_views`), as under ``"components"``. With
+    several ``model.localisation_scales`` both views are localised at each scale and the
+    ``limit`` best of every scale are tried, the reference's own scale first.
 
     Args:
         model: the estimator.
@@ -252,33 +261,55 @@ def stereo_component_references(
         query: the query view (``rgb``, ``K``), checked by the caller.
         T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
         limit: at most this many components (at least ``config.min_mask_pixels`` pixels
-            each), the best agreed on first.
+            each) of each scale, the best agreed on first.
         spec: the matching's scales.
 
     Returns:
         ``[ref]`` when it was cut around a given centre or nothing was localised; else one
         ``Reference`` per component, the best agreed on first: ``ref`` itself for the most
-        probable component without a partner on the query, else a re-cut around the
-        component's centre (with the same ``localisation``).
+        probable component of its own mask without a partner on the query, else a re-cut
+        around the component's centre (with the same ``localisation``).
     """
     loc = None if ref.features is None else ref.features.localisation
     if loc is None or loc.K is None:
         return [ref]
-    regions = _mask_components(model, loc.prob, spec.max_regions)
-    if not regions:
-        return [ref]
-    q_loc = localise(model, query.rgb, query.K)
-    q_regions = _mask_components(model, q_loc.prob, spec.max_regions)
-    size = (loc.prob.shape[1], loc.prob.shape[0])  # both masks at model.localisation_size
-    args = (loc.K, q_loc.K, T_query_ref, model.roi_spec, size, spec)
     starts = []
-    for i, j in rank_regions(regions, q_regions, *args)[: max(int(limit), 1)]:
-        if i == 0 and j is None:
-            starts.append(ref)
-        else:
-            partner = None if j is None else q_regions[j]
-            starts.append(_recut(model, ref, fused_center(regions[i], partner, *args)))
-    return starts
+    for scale, r_loc in _scale_localisations(model, ref, loc):
+        regions = _mask_components(model, r_loc.prob, spec.max_regions)
+        if not regions:
+            continue
+        q_loc = localise(model, query.rgb, query.K, scale)
+        q_regions = _mask_components(model, q_loc.prob, spec.max_regions)
+        size = (r_loc.prob.shape[1], r_loc.prob.shape[0])  # (W, H) of both masks at ``scale``
+        args = (r_loc.K, q_loc.K, T_query_ref, model.roi_spec, size, spec)
+        for i, j in rank_regions(regions, q_regions, *args)[: max(int(limit), 1)]:
+            if r_loc is loc and i == 0 and j is None:
+                starts.append(ref)
+            else:
+                partner = None if j is None else q_regions[j]
+                starts.append(_recut(model, ref, fused_center(regions[i], partner, *args)))
+    return starts or [ref]
+
+
+def _scale_localisations(
+    model: TwoViewEstimator, ref: Reference, loc: Localisation
+) -> list[tuple[float, Localisation]]:
+    """``(scale, localisation)`` of the reference at each ``model.localisation_scales``.
+
+    ``loc`` (the one the reference was cut from) comes first and is reused at its own scale
+    (the scale whose size its mask has); the reference image is localised again at the others.
+    """
+    own = (loc.prob.shape[1], loc.prob.shape[0])
+    scales = model.localisation_scales
+    sizes = [model.localisation_size_at(s) for s in scales]
+    own_scale = scales[sizes.index(own)] if own in sizes else own[0] / model.image_size[0]
+    rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
+    others = [
+        (s, localise(model, rgb, K, s))
+        for s, size in zip(scales, sizes, strict=True)
+        if size != own
+    ]
+    return [(own_scale, loc), *others]
 
 
 def localisation_starts(
@@ -329,15 +360,21 @@ def component_references(
     Returns:
         ``[ref, ...]``: ``ref`` itself first (cut around the most probable component), then
         the reference re-cut around each further component's size-given centre
-        (``roi.center_from_region``); ``[ref]`` when it was cut around a given centre or
-        nothing was localised.
+        (``roi.center_from_region``), then (with several ``model.localisation_scales``) around
+        each of the ``limit`` most probable components at every other scale; ``[ref]`` when it
+        was cut around a given centre or nothing was localised.
     """
     loc = None if ref.features is None else ref.features.localisation
     if loc is None or loc.K is None:
         return [ref]
-    regions = _mask_components(model, loc.prob, int(limit))
-    centres = [roi.center_from_region(r, loc.K, model.roi_spec) for r in regions[1:]]
-    return [ref, *(_recut(model, ref, c) for c in centres)]
+    starts = [ref]
+    for _, r_loc in _scale_localisations(model, ref, loc):
+        regions = _mask_components(model, r_loc.prob, int(limit))
+        if r_loc is loc:
+            regions = regions[1:]  # its most probable one is ``ref`` itself
+        centres = [roi.center_from_region(r, r_loc.K, model.roi_spec) for r in regions]
+        starts += [_recut(model, ref, c) for c in centres]
+    return starts
 
 
 def _mask_components(model: TwoViewEstimator, prob: np.ndarray, limit: int) -> list[roi.Region]:

@@ -50,7 +50,12 @@ from estimator.model.records import (
     RoiView,
 )
 from estimator.roi import RoiSpec
-from estimator.stereo_localisation import check_localisation, check_localisation_scale
+from estimator.stereo_localisation import (
+    check_localisation,
+    check_localisation_scale,
+    check_scales_and_localisation,
+    localisation_scales,
+)
 from estimator.types import Estimate, Reference, View
 
 __all__ = ["TwoViewEstimator"]
@@ -126,10 +131,11 @@ class TwoViewEstimator(nn.Module):
         those the query agrees with best, from its two-view centre, the most confident kept,
         ``inference.stereo_component_references``); a run-time setting
         (:meth:`set_localisation`), not saved with the weights."""
-        self.localisation_scale = 1.0
+        self.localisation_scale: float | tuple[float, ...] = 1.0
         """The whole-image localisation runs at this multiple of the input size
-        (:attr:`localisation_size`; 1: the size the segmentation was trained at); a run-time
-        setting (:meth:`set_localisation_scale`), not saved with the weights."""
+        (:attr:`localisation_size`; 1: the size the segmentation was trained at), or at each
+        of several (a tuple, :attr:`localisation_scales`, under a components localisation); a
+        run-time setting (:meth:`set_localisation_scale`), not saved with the weights."""
         self.depth_hypotheses = depth_hypotheses_lib.DEFAULT
         """Factors of the initial centre's depth to estimate at, the most confident kept
         (``estimator.depth_hypotheses``); a run-time setting (:meth:`set_depth_hypotheses`)."""
@@ -144,11 +150,19 @@ class TwoViewEstimator(nn.Module):
         return self.config.image_width, self.config.image_height
 
     @property
+    def localisation_scales(self) -> tuple[float, ...]:
+        """The localisation's scales as a tuple, the first the reference's crop comes from."""
+        return localisation_scales(self.localisation_scale)
+
+    @property
     def localisation_size(self) -> tuple[int, int]:
-        """(W, H) the whole image is resized to for the localisation, pixels (at least 8 x 8)."""
+        """(W, H) the whole image is resized to for the localisation at the first scale."""
+        return self.localisation_size_at(self.localisation_scales[0])
+
+    def localisation_size_at(self, scale: float) -> tuple[int, int]:
+        """(W, H) of the whole image at ``scale`` times the input size, pixels (at least 8 x 8)."""
         W, H = self.image_size
-        s = self.localisation_scale
-        return max(round(W * s), 8), max(round(H * s), 8)
+        return max(round(W * scale), 8), max(round(H * scale), 8)
 
     @property
     def max_query_views(self) -> int | None:
@@ -190,7 +204,9 @@ class TwoViewEstimator(nn.Module):
         Returns:
             self.
         """
-        self.localisation = check_localisation(localisation)
+        localisation = check_localisation(localisation)
+        check_scales_and_localisation(self.localisation_scale, localisation)
+        self.localisation = localisation
         return self
 
     def set_localisation_scale(self, scale: float) -> TwoViewEstimator:
@@ -200,14 +216,24 @@ class TwoViewEstimator(nn.Module):
         looks as large as one at 0.7 m does at 1. The crops the pose is estimated from are
         unchanged (``estimator.roi``).
 
+        Several scales, e.g. ``(1, 2, 3)``, localise at each of them; the ``"components"`` and
+        ``"two-view-components"`` localisations try the components of every one (the most
+        confident estimate kept), the others take one component and refuse several scales.
+
         Args:
-            scale: in (0, 8] (``stereo_localisation.check_localisation_scale``); 1 is the
-                default.
+            scale: in (0, 8], or a sequence of distinct such numbers
+                (``stereo_localisation.check_localisation_scale``); 1 is the default.
 
         Returns:
             self.
+
+        Raises:
+            ValueError: naming ``scale``, for a bad value or several scales under the
+                ``"reference"`` or ``"two-view"`` localisation.
         """
-        self.localisation_scale = check_localisation_scale(scale, "scale")
+        scale = check_localisation_scale(scale, "scale")
+        check_scales_and_localisation(scale, self.localisation, "scale")
+        self.localisation_scale = scale
         return self
 
     def run_settings(self) -> dict[str, Any]:
@@ -228,20 +254,28 @@ class TwoViewEstimator(nn.Module):
         *,
         precision: str | None = None,
         localisation: str | None = None,
-        localisation_scale: float | None = None,
+        localisation_scale: float | Sequence[float] | None = None,
         depth_hypotheses: Sequence[float] | None = None,
     ) -> TwoViewEstimator:
-        """Set the given run-time settings (None keeps one as it is), each by its own setter.
+        """Set the given run-time settings (None keeps one as it is), checked as the setters do.
 
         Returns:
             self.
+
+        Raises:
+            ValueError: naming the setting, for a bad value or several localisation scales
+                with a one-component localisation (checked on the settings as they end up).
         """
         if precision is not None:
             self.set_precision(precision)
-        if localisation is not None:
-            self.set_localisation(localisation)
-        if localisation_scale is not None:
-            self.set_localisation_scale(localisation_scale)
+        loc = self.localisation if localisation is None else check_localisation(localisation)
+        scale = (
+            self.localisation_scale
+            if localisation_scale is None
+            else check_localisation_scale(localisation_scale)
+        )
+        check_scales_and_localisation(scale, loc)
+        self.localisation, self.localisation_scale = loc, scale
         if depth_hypotheses is not None:
             self.set_depth_hypotheses(depth_hypotheses)
         return self

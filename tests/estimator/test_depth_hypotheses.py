@@ -35,7 +35,7 @@ def _scene(tiny, monkeypatch):
     v, u = np.mgrid[0:H, 0:W]
     prob = (((u - W / 2) ** 2 + (v - H / 2) ** 2) <= 36).astype(np.float32) * 0.9
 
-    def fake_localise(model, rgb, K_):
+    def fake_localise(model, rgb, K_, scale=None):
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
 

@@ -122,7 +122,7 @@ def test_two_view_components_rank_in_the_scaled_masks_pixels(tiny, monkeypatch):
                           _blob((s * W, s * H), uv_t, radius, 0.7))  # fmt: skip
     query_prob = _blob((s * W, s * H), uv_tq, radius)
 
-    def fake_localise(model, rgb, K_):
+    def fake_localise(model, rgb, K_, scale=None):
         prob = ref_prob if int(rgb[0, 0, 0]) == 100 else query_prob
         K_p = scale_intrinsics(K_, s, s)
         region = roi.mask_region(prob)
@@ -168,3 +168,143 @@ def test_the_evaluations_variants_keep_every_run_time_setting(tiny):
         assert m.localisation == "two-view-components", name
         assert m.depth_hypotheses == (0.7, 1.0, 1.4), name
     assert methods["late_fusion_soft_ransac"].estimator.localisation_scale == 2.5
+
+
+# ------------------------------------------------------------------ several scales
+
+
+def test_several_scales_check_to_a_tuple_and_bad_ones_name_the_argument():
+    assert check_localisation_scale([2]) == 2.0  # one scale: the number
+    assert check_localisation_scale([1, 2, 3]) == (1.0, 2.0, 3.0)
+    assert check_localisation_scale(np.array([2.0, 1.0])) == (2.0, 1.0)  # the order given
+    for bad in ([], [1, 1], [1, 9], [1, float("nan")], [1, "x"]):
+        with pytest.raises(ValueError, match="localisation_scale: expected .* distinct"):
+            check_localisation_scale(bad)
+
+
+def test_several_scales_need_a_components_localisation(tiny):
+    from estimator.evaluation.config import EvalConfig
+
+    with pytest.raises(ValueError, match="scale: several scales .* got localisation 'reference'"):
+        tiny.set_localisation_scale((1, 2))
+    assert tiny.localisation_scale == 1.0
+    tiny.set_localisation("components").set_localisation_scale([1, 2])
+    assert tiny.localisation_scales == (1.0, 2.0) and tiny.localisation_size == tiny.image_size
+    with pytest.raises(ValueError, match="several scales .* got localisation 'two-view'"):
+        tiny.set_localisation("two-view")
+    assert tiny.localisation == "components"
+    # set together, the settings as they end up are checked, in either order
+    tiny.set_run_settings(localisation="reference", localisation_scale=2)
+    assert (tiny.localisation, tiny.localisation_scale) == ("reference", 2.0)
+    tiny.set_run_settings(localisation="two-view-components", localisation_scale=(2, 1))
+    assert tiny.localisation_scales == (2.0, 1.0)
+    with pytest.raises(ValueError, match="several scales"):
+        load_estimator(tiny, localisation="two-view", localisation_scale=(1, 3))
+    with pytest.raises(ValueError, match="localisation_scale: several scales"):
+        EvalConfig(localisation_scale=(1, 2))
+    assert EvalConfig(localisation="components", localisation_scale=[1, 2]).localisation_scale == (
+        1.0,
+        2.0,
+    )
+
+
+def test_the_flag_takes_several_scales_with_a_components_localisation(capsys):
+    p = argparse.ArgumentParser()
+    add_run_options(p, localisation=True)
+    args = p.parse_args(["--localisation", "two-view-components", "--localisation-scale", "1", "2"])
+    assert run_options(p, args)["localisation_scale"] == (1.0, 2.0)
+    with pytest.raises(SystemExit):
+        run_options(p, p.parse_args(["--localisation-scale", "1", "2"]))
+    assert "--localisation-scale: several scales" in capsys.readouterr().err
+
+
+def _scaled_localise(probs: dict[tuple, dict[int, np.ndarray]], calls: list):
+    """A fake ``inference.localise``: the mask of the image (by its first pixel) at a scale."""
+
+    def fake(model, rgb, K_, scale=None):
+        s = model.localisation_scales[0] if scale is None else scale
+        prob = probs[int(rgb[0, 0, 0])][s]
+        calls.append((int(rgb[0, 0, 0]), s))
+        K_p = scale_intrinsics(K_, s, s)
+        region = roi.mask_region(prob)
+        if region is None or region.pixels < inference._min_pixels(model, prob):
+            return Localisation(prob, None, np.array([0.0, 0.0, model.prior_depth]), K_p)
+        return Localisation(prob, region, roi.center_from_region(region, K_p, model.roi_spec), K_p)
+
+    return fake
+
+
+def test_two_view_components_try_the_best_of_every_scale(tiny, monkeypatch):
+    """Scales (1, 2): both views are localised at each scale, each scale's masks ranked at
+    their own size, and the best of every scale tried, the reference's own scale first."""
+    W, H = tiny.image_size
+    K_img = _K(W, H)
+    X = np.array([0.05, 0.0, 0.9])
+    T = np.eye(4)
+    T[0, 3] = -0.1
+    probs: dict = {100: {}, 101: {}}
+    for s in (1, 2):
+        K_s = scale_intrinsics(K_img, s, s)
+        uv_r = project(X[None], K_s)[0][0]
+        uv_q = project((T @ np.array([*X, 1.0]))[:3][None], K_s)[0][0]
+        probs[100][s] = _blob((s * W, s * H), uv_r, 3 * s)
+        probs[101][s] = _blob((s * W, s * H), uv_q, 3 * s)
+    calls: list = []
+    monkeypatch.setattr(inference, "localise", _scaled_localise(probs, calls))
+    sizes = []
+    real_rank = inference.rank_regions
+    monkeypatch.setattr(inference, "rank_regions", lambda *a: sizes.append(a[6]) or real_rank(*a))
+    tiny.set_run_settings(localisation="two-view-components", localisation_scale=(1, 2))
+    ref = inference.encode_reference(tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, T))
+    query = View(np.full((H, W, 3), 101, np.uint8), K_img, np.eye(4))
+    starts = inference.stereo_component_references(tiny, ref, query, T)
+    assert sizes == [(W, H), (2 * W, 2 * H)]  # each scale ranked in its own pixels
+    assert calls == [(100, 1.0), (100, 2.0), (101, 1.0), (101, 2.0)]
+    assert len(starts) == 2  # one component a scale, both with a partner: both re-cut
+    for start in starts:
+        uv = project(np.asarray(start.center_ref)[None], K_img)[0][0]
+        assert np.linalg.norm(uv - project(X[None], K_img)[0][0]) < 1.5
+    tiny.set_run_settings(localisation_scale=1)  # one scale: one start, as before
+    calls.clear()
+    ref1 = inference.encode_reference(tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, T))
+    assert len(inference.stereo_component_references(tiny, ref1, query, T)) == 1
+    assert calls == [(100, 1.0), (101, 1.0)]
+
+
+def test_the_reference_is_cut_at_the_first_scale_that_finds_the_object(tiny, monkeypatch):
+    """Scales (1, 2) where the object is too small at 1: the reference comes from scale 2,
+    and the components localisation reuses that mask and tries scale 1's (none) too."""
+    W, H = tiny.image_size
+    K_img = _K(W, H)
+    X = np.array([0.0, 0.02, 1.2])
+    probs = {100: {}}
+    for s, r in ((1, 0), (2, 4)):  # one pixel at scale 1: under the minimum size
+        uv = project(X[None], scale_intrinsics(K_img, s, s))[0][0]
+        probs[100][s] = _blob((s * W, s * H), uv, r)
+    calls: list = []
+    monkeypatch.setattr(inference, "localise", _scaled_localise(probs, calls))
+    tiny.set_run_settings(localisation="components", localisation_scale=(1, 2))
+    ref = inference.encode_reference(
+        tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, np.eye(4))
+    )
+    assert ref.features is not None
+    assert ref.features.localisation.prob.shape == (2 * H, 2 * W)
+    assert calls == [(100, 1.0), (100, 2.0)]
+    starts = inference.component_references(tiny, ref)
+    assert starts == [ref]  # scale 1 has no component of the minimum size
+    assert calls[2:] == [(100, 1.0)]  # scale 2's mask reused, scale 1's localised again
+
+
+def test_several_scales_run_end_to_end(tiny):
+    """The tiny network (untrained) gives an estimate or not-found, without an error."""
+    W, H = tiny.image_size
+    rng = np.random.default_rng(1)
+    rgb_r = rng.integers(0, 255, (H, W, 3), dtype=np.uint8)
+    rgb_q = rng.integers(0, 255, (H, W, 3), dtype=np.uint8)
+    T = np.eye(4)
+    T[0, 3] = -0.1
+    est = load_estimator(tiny, localisation="two-view-components", localisation_scale=[1, 2])
+    out = est.predict(rgb_r, rgb_q, _K(W, H), T)
+    assert out.found in (True, False)
+    if out.found:
+        assert np.all(np.isfinite(out.T_ref_obj))

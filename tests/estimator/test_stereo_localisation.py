@@ -147,7 +147,7 @@ def test_two_view_estimator_recuts_the_reference_on_the_component_the_query_agre
     rgb_ref = np.full((H, W, 3), 100, np.uint8)
     rgb_query = np.full((H, W, 3), 101, np.uint8)
 
-    def fake_localise(model, rgb, K_):
+    def fake_localise(model, rgb, K_, scale=None):
         prob = ref_prob if int(rgb[0, 0, 0]) == 100 else query_prob
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
@@ -222,7 +222,7 @@ def test_components_localisation_keeps_the_most_confident_component(tiny, monkey
     radius = max(2, int(round(tiny.roi_spec.size_depth_factor * K_img[0, 0] * 0.1 / z / 2)))
     prob = _blob_prob((W, H), [(uv_l, 0.95), (uv_t, 0.7)], radius)
 
-    def fake_localise(model, rgb, K_):
+    def fake_localise(model, rgb, K_, scale=None):
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
 
@@ -291,7 +291,7 @@ def test_two_view_components_tries_the_agreed_on_components_from_their_two_view_
     ref_prob = _blob_prob((W, H), [(uv_l, 0.95), (uv_t, 0.7)], radius)
     query_prob = _blob_prob((W, H), [(uv_tq, 0.9)], radius)
 
-    def fake_localise(model, rgb, K_):
+    def fake_localise(model, rgb, K_, scale=None):
         prob = ref_prob if int(rgb[0, 0, 0]) == 100 else query_prob
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
