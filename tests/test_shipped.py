@@ -4,7 +4,8 @@ A file added to ``checkpoints/`` without ``scripts/ship.py``, a manifest entry w
 gone, a hash or size that no longer matches, or a model whose stored object, objective or
 config disagree with its name fails here, before a user's ``make demo`` or evaluation does.
 ``checkpoints/candidates/`` (models under measurement, not loaded by default, with their own
-manifest) is held to the same checks.
+manifest) is held to the same checks; ``checkpoints/estimator-real-lmo-<object>.pt`` (the models
+for real frames, issue 16) are byte copies of the candidates they were measured as.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ ENTRIES = {
 }
 MODELS = sorted(name for name in ENTRIES if name.endswith(".pt"))
 NAME = re.compile(
-    r"^(estimator|estimator-nview|pvnet|estimator-realism|estimator-finetune-realism"
+    r"^(estimator|estimator-nview|estimator-real|pvnet|estimator-realism|estimator-finetune-realism"
     r"|estimator-finetune-plain3|estimator-lite-finetune|pvnet-realism)"
     r"-(mug|lmo-(?P<lmo>[a-z]+))\.pt$"
 )
@@ -78,8 +79,8 @@ def test_every_shipped_model_loads_for_the_object_its_name_and_config_say(name):
 
     match = NAME.match(Path(name).name)
     assert match, (
-        f"{name}: expected <estimator|estimator-nview|pvnet>[-realism|-finetune-realism|"
-        "-finetune-plain3|-lite-finetune]"
+        f"{name}: expected <estimator|estimator-nview|estimator-real|pvnet>"
+        "[-realism|-finetune-realism|-finetune-plain3|-lite-finetune]"
         "-<mug|lmo-NAME>.pt"
     )
     candidate_kind = "-realism-" in name or "-finetune-" in name or "-lite-" in name
@@ -104,3 +105,24 @@ def test_lmo_models_store_the_real_mesh_they_were_trained_on(name, lmo_dir):
     stored = TwoViewEstimator.load(CHECKPOINTS / name).object_model
     real = ObjectModel.from_bop(lmo_dir / "models", int(stored.obj_id))
     assert same_object(stored, real), f"{name}: keypoints or diameter differ from the LM-O mesh"
+
+
+REAL = sorted(n for n in MODELS if Path(n).name.startswith("estimator-real-"))
+
+
+def test_the_real_frame_models_cover_the_eight_lmo_objects():
+    assert sorted(n.removeprefix("estimator-real-lmo-").removesuffix(".pt") for n in REAL) == (
+        sorted(LMO_NAMES.values())
+    )
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_each_real_frame_model_is_the_candidate_it_was_measured_as(name):
+    """The real-pair and render figures were measured on the candidates; the copy is the same."""
+    candidate = ENTRIES[name].get("candidate", "")
+    key = candidate.removeprefix("checkpoints/")
+    assert key.startswith(f"{CANDIDATES}/") and key in ENTRIES, (
+        f"{name}: no candidate {candidate!r}"
+    )
+    assert ENTRIES[name]["sha256"] == ENTRIES[key]["sha256"]
+    assert "--localisation-scale 1 2 3" in ENTRIES[name]["run_settings"]
