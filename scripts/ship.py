@@ -7,6 +7,16 @@
 The copy is atomic, and ``checkpoints/manifest.json`` gets the file's SHA-256, size, the
 command, config, seed, wall time and machine; ``TwoViewEstimator.load`` and the demo refuse a
 shipped file whose hash no longer matches.
+
+With ``--localisation``, ``--localisation-scale`` or ``--depth-hypotheses`` an exported
+estimator is written with those run-time settings stored in it (the weights unchanged;
+``estimator.model.checkpoint``), so that it runs with them unless told otherwise, and the
+manifest records them as ``run_settings``:
+
+    python scripts/ship.py checkpoints/candidates/estimator-realism-lmo-glue.pt \
+        checkpoints/estimator-real-lmo-glue.pt --command "..." \
+        --localisation two-view-components --localisation-scale 1 2 3 \
+        --depth-hypotheses 0.5 0.7 1.0 1.4 2.0
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ from pathlib import Path
 
 from estimator import manifest
 from estimator.io import atomic_write
+from estimator.run_options import add_run_options, run_options
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--wall-time-s", type=float, default=None)
     p.add_argument("--note", action="append", default=[], help="key=value facts (repeatable)")
+    add_run_options(p, precision=False, localisation=True, depth_hypotheses=True)
     args = p.parse_args(argv)
     if not args.source.is_file():
         p.error(f"source: no file at {args.source}")
@@ -41,8 +53,20 @@ def main(argv: list[str] | None = None) -> int:
         if not sep:
             p.error(f"--note: expected key=value, got {item!r}")
         extra[key] = value
-    with open(args.source, "rb") as src:
-        atomic_write(args.dest, lambda f: shutil.copyfileobj(src, f))
+    settings = run_options(p, args)
+    if settings:
+        from estimator.model.network import TwoViewEstimator
+
+        try:
+            model = TwoViewEstimator.load(args.source).set_run_settings(**settings)
+        except ValueError as e:
+            p.error(str(e))
+        model.save(args.dest)  # atomic
+        stored = {k: v for k, v in model.run_settings().items() if k != "precision"}
+        extra["run_settings"] = stored
+    else:
+        with open(args.source, "rb") as src:
+            atomic_write(args.dest, lambda f: shutil.copyfileobj(src, f))
     machine = f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.platform()}"
     entry = manifest.record(
         args.dest,

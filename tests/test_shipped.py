@@ -5,7 +5,8 @@ gone, a hash or size that no longer matches, or a model whose stored object, obj
 config disagree with its name fails here, before a user's ``make demo`` or evaluation does.
 ``checkpoints/candidates/`` (models under measurement, not loaded by default, with their own
 manifest) is held to the same checks; ``checkpoints/estimator-real-lmo-<object>.pt`` (the models
-for real frames, issue 16) are byte copies of the candidates they were measured as.
+for real frames, issue 16) are the candidates they were measured as, with the run-time settings
+they were measured with stored in them.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import re
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from estimator import manifest
@@ -117,12 +119,26 @@ def test_the_real_frame_models_cover_the_eight_lmo_objects():
 
 
 @pytest.mark.parametrize("name", REAL)
-def test_each_real_frame_model_is_the_candidate_it_was_measured_as(name):
-    """The real-pair and render figures were measured on the candidates; the copy is the same."""
+def test_each_real_frame_model_is_its_candidate_with_the_settings_for_real_frames(name):
+    """The real-pair and render figures were measured on the candidates with these settings;
+    the shipped file has the candidate's weights and runs with them unless told otherwise."""
+    from estimator.model.network import TwoViewEstimator
+
     candidate = ENTRIES[name].get("candidate", "")
     key = candidate.removeprefix("checkpoints/")
     assert key.startswith(f"{CANDIDATES}/") and key in ENTRIES, (
         f"{name}: no candidate {candidate!r}"
     )
-    assert ENTRIES[name]["sha256"] == ENTRIES[key]["sha256"]
-    assert "--localisation-scale 1 2 3" in ENTRIES[name]["run_settings"]
+    shipped = TwoViewEstimator.load(CHECKPOINTS / name)
+    measured = TwoViewEstimator.load(CHECKPOINTS / key)
+    a, b = shipped.state_dict(), measured.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    settings = {k: v for k, v in shipped.run_settings().items() if k != "precision"}
+    assert settings == {
+        "localisation": "two-view-components",
+        "localisation_scale": (1.0, 2.0, 3.0),
+        "depth_hypotheses": (0.5, 0.7, 1.0, 1.4, 2.0),
+    }
+    assert ENTRIES[name]["run_settings"] == {
+        k: list(v) if isinstance(v, tuple) else v for k, v in settings.items()
+    }

@@ -45,16 +45,18 @@ class EvalConfig:
     """Show a progress bar."""
     precision: str = "auto"
     """The network's convolutions: "auto" (bf16 where supported), "bf16" or "fp32"."""
-    localisation: str = "reference"
-    """Which views pick the object's mask component: "reference" or "two-view" (ours and
-    late fusion; ``estimator.stereo_localisation``); the monocular baseline has one view."""
-    localisation_scale: float | tuple[float, ...] = 1.0
+    localisation: str | None = None
+    """Which views pick the object's mask component (``stereo_localisation.LOCALISATIONS``;
+    ours and late fusion); the monocular baseline has one view. None: each model's own (its
+    file's, ``"reference"`` for a file that stores none); ``results.json`` records what ran."""
+    localisation_scale: float | tuple[float, ...] | None = None
     """The whole-image localisation at this multiple of the networks' input size, or at each
     of several (a tuple, under a components localisation; ours and the baselines:
-    ``TwoViewEstimator.set_localisation_scale``)."""
-    depth_hypotheses: tuple[float, ...] = (1.0,)
+    ``TwoViewEstimator.set_localisation_scale``). None: each model's own (1 without)."""
+    depth_hypotheses: tuple[float, ...] | None = None
     """Factors of the initial centre's depth ours estimates at, keeping the most confident
-    (``estimator.depth_hypotheses``); the baselines use the centre as it is."""
+    (``estimator.depth_hypotheses``); the baselines use the centre as it is. None: each
+    model's own (``(1.0,)`` without)."""
     true_centre: bool = False
     """A diagnostic, not a method's figure: ours starts from the object's true centre in the
     reference camera (from the ground truth) instead of its own localisation, so that a
@@ -69,12 +71,16 @@ class EvalConfig:
                 f"methods: expected a non-empty subset of {METHODS}, got {bad or '()'}"
             )
         check_precision(self.precision)
-        check_localisation(self.localisation)
-        object.__setattr__(
-            self, "localisation_scale", check_localisation_scale(self.localisation_scale)
-        )
-        check_scales_and_localisation(self.localisation_scale, self.localisation)
-        object.__setattr__(self, "depth_hypotheses", check_depth_hypotheses(self.depth_hypotheses))
+        if self.localisation is not None:
+            check_localisation(self.localisation)
+        if self.localisation_scale is not None:
+            scale = check_localisation_scale(self.localisation_scale)
+            object.__setattr__(self, "localisation_scale", scale)
+            if self.localisation is not None:  # else checked against each model's own
+                check_scales_and_localisation(scale, self.localisation)
+        if self.depth_hypotheses is not None:
+            hyps = check_depth_hypotheses(self.depth_hypotheses)
+            object.__setattr__(self, "depth_hypotheses", hyps)
         if self.true_centre and not set(self.methods) <= set(TRUE_CENTRE_METHODS):
             others = sorted(set(self.methods) - set(TRUE_CENTRE_METHODS))
             raise ValueError(

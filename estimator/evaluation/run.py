@@ -338,6 +338,7 @@ def run_evaluation(
                 "object": str(e.object_model.name),
                 "estimator_config": e.config.to_dict(),
                 "precision": e.precision,
+                "run_settings": {k: v for k, v in e.run_settings().items() if k != "precision"},
             }
             for oid, (e, p) in estimators.items()
         ],

@@ -10,7 +10,11 @@ The file holds only tensors, ints, floats, bools, strings, lists and dicts, so
   symmetries (S, 4, 4) (metres, object frame) and is_symmetric;
 * ``confidence_calibration`` (optional): ``Calibration.to_dict()`` of the map from the raw
   confidence to the probability of success, fitted on validation pairs
-  (``scripts/calibrate_confidence.py``); absent: the raw confidence.
+  (``scripts/calibrate_confidence.py``); absent: the raw confidence;
+* ``run_settings`` (optional): the run-time settings the model runs with unless told
+  otherwise, :data:`STORED_RUN_SETTINGS` of ``TwoViewEstimator.run_settings()`` (a model
+  shipped for real frames keeps the localisation it was measured with; the precision depends
+  on the machine and is not stored); absent (files written before them): the defaults.
 
 It is written atomically (``estimator.io.atomic_write``) and, when the folder's manifest lists
 it, checked against its recorded SHA-256 before loading (``estimator.manifest.verify``).
@@ -35,13 +39,29 @@ from estimator.types import same_object
 if TYPE_CHECKING:
     from estimator.model.network import TwoViewEstimator
 
-__all__ = ["CHECKPOINT_FORMAT", "MAX_STORED_POINTS", "load", "save"]
+__all__ = ["CHECKPOINT_FORMAT", "MAX_STORED_POINTS", "STORED_RUN_SETTINGS", "load", "save"]
 
 CHECKPOINT_FORMAT = "stereopose.estimator/1"
 """The ``format`` of an exported estimator file."""
 
 MAX_STORED_POINTS = 2000
 """At most this many model points are stored (evenly spaced over the object's points)."""
+
+STORED_RUN_SETTINGS = ("localisation", "localisation_scale", "depth_hypotheses")
+"""The run-time settings an exported file keeps (``TwoViewEstimator.set_run_settings``)."""
+
+
+def _run_settings_payload(model: TwoViewEstimator) -> dict[str, Any]:
+    """:data:`STORED_RUN_SETTINGS` as plain strings, floats and lists."""
+    s = model.run_settings()
+    scale = s["localisation_scale"]
+    return {
+        "localisation": str(s["localisation"]),
+        "localisation_scale": [float(v) for v in scale]
+        if isinstance(scale, tuple)
+        else float(scale),
+        "depth_hypotheses": [float(v) for v in s["depth_hypotheses"]],
+    }
 
 
 def save(model: TwoViewEstimator, path: str | os.PathLike) -> None:
@@ -73,6 +93,7 @@ def save(model: TwoViewEstimator, path: str | os.PathLike) -> None:
     }
     if model.confidence_calibration is not None:
         payload["confidence_calibration"] = model.confidence_calibration.to_dict()
+    payload["run_settings"] = _run_settings_payload(model)
     atomic_write(path, lambda f: torch.save(payload, f))
 
 
@@ -162,5 +183,16 @@ def from_payload(
         except (TypeError, ValueError, KeyError) as e:
             raise ValueError(f"path: bad confidence_calibration in {source}: {e}") from e
         model.set_confidence_calibration(cal)
+    settings = ckpt.get("run_settings")
+    if settings is not None:
+        if not isinstance(settings, dict) or not set(settings) <= set(STORED_RUN_SETTINGS):
+            raise ValueError(
+                f"path: bad run_settings in {source}: expected a mapping of "
+                f"{STORED_RUN_SETTINGS}, got {settings!r}"
+            )
+        try:
+            model.set_run_settings(**settings)
+        except ValueError as e:
+            raise ValueError(f"path: bad run_settings in {source}: {e}") from e
     model.to(map_location)
     return model.eval()

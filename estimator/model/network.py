@@ -122,7 +122,7 @@ class TwoViewEstimator(nn.Module):
         """The map from the raw confidence to the probability of success that
         ``Estimate.confidence`` reports (:meth:`set_confidence_calibration`); None: raw."""
         self.precision_request = "auto"
-        """``"auto"``, ``"bf16"`` or ``"fp32"`` (a run-time setting, not saved with the weights)."""
+        """``"auto"``, ``"bf16"`` or ``"fp32"`` (run-time; the machine's, not saved)."""
         self.localisation = "reference"
         """Which views pick the object's mask component: ``"reference"`` (the most probable
         one), ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``),
@@ -130,15 +130,16 @@ class TwoViewEstimator(nn.Module):
         kept, ``inference.component_references``) or ``"two-view-components"`` (each of
         those the query agrees with best, from its two-view centre, the most confident kept,
         ``inference.stereo_component_references``); a run-time setting
-        (:meth:`set_localisation`), not saved with the weights."""
+        (:meth:`set_localisation`), kept in the exported file (``checkpoint.save``)."""
         self.localisation_scale: float | tuple[float, ...] = 1.0
         """The whole-image localisation runs at this multiple of the input size
         (:attr:`localisation_size`; 1: the size the segmentation was trained at), or at each
         of several (a tuple, :attr:`localisation_scales`, under a components localisation); a
-        run-time setting (:meth:`set_localisation_scale`), not saved with the weights."""
+        run-time setting (:meth:`set_localisation_scale`), kept in the exported file."""
         self.depth_hypotheses = depth_hypotheses_lib.DEFAULT
         """Factors of the initial centre's depth to estimate at, the most confident kept
-        (``estimator.depth_hypotheses``); a run-time setting (:meth:`set_depth_hypotheses`)."""
+        (``estimator.depth_hypotheses``); a run-time setting (:meth:`set_depth_hypotheses`),
+        kept in the exported file."""
         self._fused = FusedCache()  # bf16 inference copies (BatchNorm folded), see model.fused
 
     kind = "two-view"
@@ -237,7 +238,9 @@ class TwoViewEstimator(nn.Module):
         return self
 
     def run_settings(self) -> dict[str, Any]:
-        """The run-time settings, not saved with the weights (:meth:`set_run_settings`'s keywords).
+        """The run-time settings, :meth:`set_run_settings`'s keywords.
+
+        An exported file keeps all of them but the precision (``checkpoint.save``).
 
         Returns:
             ``{"precision", "localisation", "localisation_scale", "depth_hypotheses"}`` as set.

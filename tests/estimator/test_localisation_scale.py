@@ -47,8 +47,9 @@ def test_a_bad_scale_names_the_argument(bad, tiny):
             load_estimator(tiny, localisation_scale=bad)
     from estimator.evaluation.config import EvalConfig
 
-    with pytest.raises(ValueError, match="localisation_scale"):
-        EvalConfig(localisation_scale=bad)
+    if bad is not None:  # None: each model's own
+        with pytest.raises(ValueError, match="localisation_scale"):
+            EvalConfig(localisation_scale=bad)
     assert tiny.localisation_scale == 1.0  # left as it was
 
 
@@ -145,7 +146,7 @@ def test_two_view_components_rank_in_the_scaled_masks_pixels(tiny, monkeypatch):
 def test_the_flag_parses_and_a_bad_value_names_it(capsys):
     p = argparse.ArgumentParser()
     add_run_options(p, localisation=True)
-    assert run_options(p, p.parse_args([]))["localisation_scale"] == 1.0
+    assert "localisation_scale" not in run_options(p, p.parse_args([]))  # the model's own
     parsed = run_options(p, p.parse_args(["--localisation-scale", "2.5"]))
     assert parsed["localisation_scale"] == 2.5
     with pytest.raises(SystemExit):
@@ -201,7 +202,8 @@ def test_several_scales_need_a_components_localisation(tiny):
     with pytest.raises(ValueError, match="several scales"):
         load_estimator(tiny, localisation="two-view", localisation_scale=(1, 3))
     with pytest.raises(ValueError, match="localisation_scale: several scales"):
-        EvalConfig(localisation_scale=(1, 2))
+        EvalConfig(localisation="reference", localisation_scale=(1, 2))
+    assert EvalConfig(localisation_scale=(1, 2)).localisation_scale == (1.0, 2.0)  # models' own
     assert EvalConfig(localisation="components", localisation_scale=[1, 2]).localisation_scale == (
         1.0,
         2.0,
@@ -214,8 +216,15 @@ def test_the_flag_takes_several_scales_with_a_components_localisation(capsys):
     args = p.parse_args(["--localisation", "two-view-components", "--localisation-scale", "1", "2"])
     assert run_options(p, args)["localisation_scale"] == (1.0, 2.0)
     with pytest.raises(SystemExit):
-        run_options(p, p.parse_args(["--localisation-scale", "1", "2"]))
+        run_options(
+            p, p.parse_args(["--localisation", "two-view", "--localisation-scale", "1", "2"])
+        )
     assert "--localisation-scale: several scales" in capsys.readouterr().err
+    # without --localisation the model's own is checked when it is loaded
+    assert run_options(p, p.parse_args(["--localisation-scale", "1", "2"])) == {
+        "precision": "auto",
+        "localisation_scale": (1.0, 2.0),
+    }
 
 
 def _scaled_localise(probs: dict[tuple, dict[int, np.ndarray]], calls: list):

@@ -17,17 +17,17 @@ def _parse(argv, **kw):
 
 
 def test_the_defaults_are_the_estimators_own_and_only_the_asked_flags_exist():
+    """A flag not given is left out, so load_estimator keeps the model's own (its file's)."""
     p, a = _parse([], localisation=True, depth_hypotheses=True)
-    assert run_options(p, a) == {
-        "precision": "auto",
-        "localisation": "reference",
-        "localisation_scale": 1.0,
-        "depth_hypotheses": (1.0,),
-    }
+    assert run_options(p, a) == {"precision": "auto"}
     p, a = _parse(["--precision", "fp32"])
     assert run_options(p, a) == {"precision": "fp32"}
     with pytest.raises(SystemExit):
         _parse(["--localisation", "two-view"])  # not added: argparse refuses it
+    p, a = _parse(["--localisation-scale", "2"], precision=False, localisation=True)
+    assert run_options(p, a) == {"localisation_scale": 2.0}
+    with pytest.raises(SystemExit):
+        _parse(["--precision", "fp32"], precision=False)
 
 
 def test_parsed_values_and_bad_values_name_the_flag(capsys):
