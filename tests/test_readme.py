@@ -64,6 +64,8 @@ def test_readme_examples_run(tmp_path):
         if "scene_realism" in code and not lmo:
             continue  # renders the LM-O meshes
         if "../shared/data/lmo" in code and not lmo:
+            if "lmo = " not in code:
+                continue  # a block on the LM-O frames alone
             code = code[: code.index("lmo = ")]  # the LM-O sample is optional
         proc = subprocess.run(
             [sys.executable, "-c", "import torch; torch.set_num_threads(1)\n" + code],
