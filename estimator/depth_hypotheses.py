@@ -14,8 +14,9 @@ query crops cut around ``factor * centre`` (the same pixel, another depth), and 
 with the highest confidence is kept (the first on a tie, so ``(1.0,)`` is the plain
 estimate). Training jitters the depth of its crops' centre by ``roi_depth_scale``
 (x0.8-1.25 in the shipped configs), so crops at these factors look like training crops. A
-run-time setting of the estimator (``TwoViewEstimator.set_depth_hypotheses``), not saved
-with the weights; it costs one reference crop, the query crops and the volumes per factor.
+run-time setting of the estimator (``TwoViewEstimator.set_depth_hypotheses``), kept in its
+exported file (``estimator.model.checkpoint``); it costs one reference crop, the query
+crops and the volumes per factor.
 It applies to the reference's own localised centre (``estimate`` with ``center`` None or
 ``ref.center_ref``, as the env and the evaluations call it); another given centre is used
 as it is.
