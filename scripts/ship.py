@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         extra[key] = value
     settings = run_options(p, args)
     if settings:
+        from estimator.model.checkpoint import stored_run_settings
         from estimator.model.network import TwoViewEstimator
 
         try:
@@ -62,8 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             p.error(str(e))
         model.save(args.dest)  # atomic
-        stored = {k: v for k, v in model.run_settings().items() if k != "precision"}
-        extra["run_settings"] = stored
+        extra["run_settings"] = stored_run_settings(model)
     else:
         with open(args.source, "rb") as src:
             atomic_write(args.dest, lambda f: shutil.copyfileobj(src, f))

@@ -56,6 +56,7 @@ from estimator.geometry import transform_points
 from estimator.io import atomic_write_json, atomic_write_text, sha256_file
 from estimator.loading import load_estimator
 from estimator.model import TwoViewEstimator
+from estimator.model.checkpoint import stored_run_settings
 from estimator.types import Estimate, PoseEstimator
 
 __all__ = ["EvalReport", "SplitRun", "evaluate_split", "run_evaluation"]
@@ -338,7 +339,7 @@ def run_evaluation(
                 "object": str(e.object_model.name),
                 "estimator_config": e.config.to_dict(),
                 "precision": e.precision,
-                "run_settings": {k: v for k, v in e.run_settings().items() if k != "precision"},
+                "run_settings": stored_run_settings(e),
             }
             for oid, (e, p) in estimators.items()
         ],

@@ -73,8 +73,8 @@ class Selection(NamedTuple):
 
 def _table(
     candidates: Mapping[str, Sequence[Record]], method: str
-) -> tuple[list[str], np.ndarray, list[tuple], np.ndarray, np.ndarray]:
-    """Names, successes (C, n), the pairs' keys, group labels (n,) and objects (n,)."""
+) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:
+    """Names, successes (C, n), group labels (n,) and objects (n,), the pairs in key order."""
     if len(candidates) < 1:
         raise ValueError("candidates: expected at least one evaluation, got none")
     names = list(candidates)
@@ -98,7 +98,7 @@ def _table(
     success = np.array([[float(bool(tables[n][k]["success"])) for k in keys] for n in names])
     groups = np.array(["/".join(map(str, resampling_group(first[k]))) for k in keys])
     objects = np.array([str(first[k]["obj_name"]) for k in keys])
-    return names, success, keys, groups, objects
+    return names, success, groups, objects
 
 
 def _choose(
@@ -147,7 +147,7 @@ def cross_validate_selection(
         ValueError: no candidates, a candidate without pairs of ``method``, candidates scored
             on different pairs, or fewer than two groups to hold out.
     """
-    names, success, _, groups, objects = _table(candidates, method)
+    names, success, groups, objects = _table(candidates, method)
     labels = list(dict.fromkeys(groups.tolist()))
     if len(labels) < 2:
         raise ValueError(

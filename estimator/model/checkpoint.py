@@ -39,7 +39,14 @@ from estimator.types import same_object
 if TYPE_CHECKING:
     from estimator.model.network import TwoViewEstimator
 
-__all__ = ["CHECKPOINT_FORMAT", "MAX_STORED_POINTS", "STORED_RUN_SETTINGS", "load", "save"]
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "MAX_STORED_POINTS",
+    "STORED_RUN_SETTINGS",
+    "load",
+    "save",
+    "stored_run_settings",
+]
 
 CHECKPOINT_FORMAT = "stereopose.estimator/1"
 """The ``format`` of an exported estimator file."""
@@ -51,8 +58,12 @@ STORED_RUN_SETTINGS = ("localisation", "localisation_scale", "depth_hypotheses")
 """The run-time settings an exported file keeps (``TwoViewEstimator.set_run_settings``)."""
 
 
-def _run_settings_payload(model: TwoViewEstimator) -> dict[str, Any]:
-    """:data:`STORED_RUN_SETTINGS` as plain strings, floats and lists."""
+def stored_run_settings(model: TwoViewEstimator) -> dict[str, Any]:
+    """The model's :data:`STORED_RUN_SETTINGS` as plain strings, floats and lists.
+
+    What :func:`save` writes, what ``results.json`` records per checkpoint and what
+    ``scripts/ship.py`` puts in the manifest.
+    """
     s = model.run_settings()
     scale = s["localisation_scale"]
     return {
@@ -93,7 +104,7 @@ def save(model: TwoViewEstimator, path: str | os.PathLike) -> None:
     }
     if model.confidence_calibration is not None:
         payload["confidence_calibration"] = model.confidence_calibration.to_dict()
-    payload["run_settings"] = _run_settings_payload(model)
+    payload["run_settings"] = stored_run_settings(model)
     atomic_write(path, lambda f: torch.save(payload, f))
 
 
