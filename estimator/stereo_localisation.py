@@ -59,9 +59,9 @@ LOCALISATIONS = ("reference", "two-view", "components", "two-view-components")
 """Which views pick the object's mask component (``TwoViewEstimator.localisation``): the
 reference's most probable one, the one both views agree on (this module), each of the
 reference's :data:`COMPONENTS` most probable ones in turn, the most confident estimate kept
-(``estimator.model.inference.component_references``), or each of the :data:`COMPONENTS`
+(``estimator.model.starts.component_references``), or each of the :data:`COMPONENTS`
 both views agree on best, from its two-view centre, the most confident estimate kept
-(``estimator.model.inference.stereo_component_references``)."""
+(``estimator.model.starts.stereo_component_references``)."""
 
 COMPONENTS = 3
 """Components the ``"components"`` and ``"two-view-components"`` localisations try, the most

@@ -21,3 +21,13 @@ def lmo_dir() -> Path:
     if not (path / "models" / "models_info.json").is_file():
         pytest.skip(f"LM-O data not found at {path} (set STEREOPOSE_LMO_DIR)")
     return path
+
+
+def patch_localise(monkeypatch: pytest.MonkeyPatch, fake) -> None:
+    """Replace ``localise`` where the estimator looks it up: the reference's localisation
+    (``estimator.model.encoding``) and the starts' other scales and query
+    (``estimator.model.starts``)."""
+    from estimator.model import encoding, starts
+
+    for module in (encoding, starts):
+        monkeypatch.setattr(module, "localise", fake)

@@ -9,7 +9,7 @@ import numpy as np
 from estimator.baselines.base import FeatureBaseline
 from estimator.baselines.pnp import late_fusion
 from estimator.imaging import check_rgb, check_same_camera
-from estimator.model.inference import localisation_starts
+from estimator.model.starts import localisation_starts
 from estimator.solver import GAMMA1, GAMMA2
 from estimator.types import Estimate, Reference, View
 

@@ -1,16 +1,16 @@
-"""The numpy boundary of :class:`TwoViewEstimator`: localise, zoom, estimate, ``found``.
+"""The numpy boundary of :class:`TwoViewEstimator`: estimate, ``found``, confidence.
 
 Functions of the model; the class exposes each as a thin method (``predict``, ``localise``,
 ``encode_view``, ``encode_reference``, ``encode_query``, ``estimate``, ``confidence``).
 
-The pipeline (``estimator.roi``): the whole reference image, resized to the config size,
-is segmented (:func:`localise`); the most probable mask component gives the initial centre
-(its centroid at the depth its apparent size gives); both views are then cut around that
-centre at full resolution and resampled to the config size with their intrinsics
-(:func:`encode_reference`, :func:`encode_query`), and the volume is built from the crops.
-Nothing found on the reference (fewer than ``min_mask_pixels`` pixels), a centre behind the
-query camera or a non-finite result gives ``Estimate.not_found``. Every call runs in eval
-mode without gradients and restores the model's mode.
+The pipeline: the reference is localised and its crop encoded (``estimator.model.encoding``:
+:func:`localise`, :func:`encode_reference`); ``model.localisation`` gives the crops the
+estimate starts from (``estimator.model.starts``: :func:`localisation_starts`); each query
+is cut where the start says the object can be (:func:`encode_query`), the volume built from
+the crops and the most confident estimate kept (:func:`estimate_views`). Nothing found on the
+reference, a centre behind the query camera or a non-finite result gives
+``Estimate.not_found``. The functions of ``encoding`` and ``starts`` are importable from here
+too. Every call runs in eval mode without gradients and restores the model's mode.
 Conventions: metres, the reference camera's OpenCV frame, ``T_a_b`` maps frame b to frame a.
 """
 
@@ -22,25 +22,23 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from estimator import geometry, roi
-from estimator.features import ViewFeatures, normalize_rgb
-from estimator.imaging import (
-    as_array,
-    check_K,
-    check_point,
-    check_rgb,
-    check_same_camera,
-    crop_with_K,
-    resize_rgb,
-    resize_with_K,
+from estimator import geometry
+from estimator.imaging import as_array, check_K, check_point, check_rgb, check_same_camera
+from estimator.model.encoding import (
+    EvalMode,
+    encode_query,
+    encode_reference,
+    encode_view,
+    localise,
+    model_device,
+    recut,
 )
-from estimator.model.records import EstimatorOutput, Localisation, RoiView
-from estimator.stereo_localisation import (
-    COMPONENTS,
-    DEFAULT_SPEC,
-    StereoSpec,
-    fused_center,
-    rank_regions,
+from estimator.model.records import EstimatorOutput, RoiView
+from estimator.model.starts import (
+    component_references,
+    localisation_starts,
+    recentre_with_query,
+    stereo_component_references,
 )
 from estimator.types import Estimate, Reference, View
 
@@ -65,355 +63,9 @@ __all__ = [
 ]
 
 
-def _device(model: TwoViewEstimator) -> torch.device:
-    return model.keypoints_obj.device
-
-
 def _not_found(model: TwoViewEstimator, center: np.ndarray) -> Estimate:
     """The placeholder at ``center`` (3,), reference camera, metres (spread inf)."""
     return Estimate.not_found(model.keypoints_obj.double().cpu().numpy(), center)
-
-
-class _EvalMode:
-    """``with _EvalMode(model):`` eval mode and inference mode, the model's mode restored."""
-
-    def __init__(self, model: TwoViewEstimator):
-        self.model = model
-
-    def __enter__(self) -> None:
-        self.was_training = self.model.training
-        self.model.eval()
-        self.inference = torch.inference_mode()
-        self.inference.__enter__()
-
-    def __exit__(self, *exc) -> None:
-        self.inference.__exit__(*exc)
-        self.model.train(self.was_training)
-
-
-def encode_view(model: TwoViewEstimator, rgb: np.ndarray) -> ViewFeatures:
-    """Features of one image resized (not cropped) to the config size.
-
-    Args:
-        model: the estimator.
-        rgb: (H, W, 3) uint8 image of any size.
-
-    Returns:
-        ViewFeatures with batch size 1 at the config size (eval mode, no gradient).
-    """
-    a = resize_rgb(check_rgb("rgb", rgb), model.image_size)
-    with _EvalMode(model):
-        return model.features(normalize_rgb(a).to(_device(model)))
-
-
-def localise(
-    model: TwoViewEstimator, rgb: np.ndarray, K: np.ndarray, scale: float | None = None
-) -> Localisation:
-    """Find the object on a whole image: its mask, its largest component, the initial centre.
-
-    The image is resized to ``model.localisation_size`` (the input size times the first of
-    ``model.localisation_scales``), or to ``scale`` times the input size, and segmented.
-
-    Args:
-        model: the estimator.
-        rgb: (H, W, 3) uint8 image of any size.
-        K: (3, 3) intrinsics of it.
-        scale: the multiple of the input size; None: the model's first scale.
-
-    Returns:
-        Localisation (mask probabilities at the localisation size, the component, the
-        centre); ``region`` is None when fewer pixels have p > 0.5 than
-        ``config.min_mask_pixels`` scaled to that size (:func:`_min_pixels`).
-    """
-    rgb = check_rgb("rgb", rgb)
-    K = check_K(K, rgb.shape)
-    size = model.localisation_size if scale is None else model.localisation_size_at(scale)
-    small, K_small = resize_with_K(rgb, K, size)
-    with _EvalMode(model):
-        seg = model.features(normalize_rgb(small).to(_device(model))).seg_logits
-    prob = torch.sigmoid(seg[0, 0].float()).cpu().numpy()
-    region = roi.mask_region(prob)
-    if region is not None and region.pixels < _min_pixels(model, prob):
-        region = None
-    if region is None:
-        pp = K_small[:2, 2][None]
-        center = geometry.unproject(pp, np.array([model.prior_depth]), K_small)[0]
-    else:
-        center = roi.center_from_region(region, K_small, model.roi_spec)
-    return Localisation(prob, region, center, K_small)
-
-
-def _min_pixels(model: TwoViewEstimator, prob: np.ndarray) -> float:
-    """``config.min_mask_pixels`` (counted at the input size) at the size of ``prob`` (H, W)."""
-    W, H = model.image_size
-    return model.config.min_mask_pixels * prob.shape[0] * prob.shape[1] / (W * H)
-
-
-def _encode_crop(
-    model: TwoViewEstimator,
-    rgb: np.ndarray,
-    K: np.ndarray,
-    box: tuple,
-    localisation: Localisation | None = None,
-) -> RoiView:
-    crop, K_crop = crop_with_K(rgb, K, box, model.image_size)
-    with _EvalMode(model):
-        feats = model.features(normalize_rgb(crop).to(_device(model)))
-    return RoiView(feats, K_crop, tuple(float(b) for b in box), localisation)
-
-
-def encode_reference(
-    model: TwoViewEstimator, ref: View, center: np.ndarray | None = None
-) -> Reference:
-    """Localise the object on the reference view, then encode the crop around it.
-
-    Args:
-        model: the estimator.
-        ref: the reference view (``rgb`` (H, W, 3) uint8 of any size, ``K`` of it).
-        center: (3,) initial centre to crop around instead of the localised one, metres.
-
-    Returns:
-        ``Reference`` whose ``center_ref`` is the initial centre and whose ``features`` are
-        the crop's ``RoiView``; ``features`` is None when nothing was found (then every
-        ``estimate`` is ``not_found``).
-    """
-    rgb = check_rgb("ref.rgb", ref.rgb)
-    K = check_K(ref.K, rgb.shape, "ref.K")
-    loc = None
-    if center is None:
-        for scale in model.localisation_scales:  # several: the first that finds the object
-            loc = localise(model, rgb, K, scale)
-            if loc.region is not None:
-                break
-        if loc.region is None:
-            return Reference(ref, loc.center_ref, None)
-        center = loc.center_ref
-    return _reference_at(model, ref, rgb, K, check_point("center", center), loc)
-
-
-def _reference_at(
-    model: TwoViewEstimator,
-    ref: View,
-    rgb: np.ndarray,
-    K: np.ndarray,
-    center: np.ndarray,
-    loc: Localisation | None,
-) -> Reference:
-    """The reference cut around ``center`` (3,) and encoded (no crop within 5 cm of it)."""
-    if center[2] <= 0.05:
-        return Reference(ref, center, None)
-    box = roi.reference_box(center, K, model.roi_spec)
-    return Reference(ref, center, _encode_crop(model, rgb, K, box, loc))
-
-
-def recentre_with_query(
-    model: TwoViewEstimator,
-    ref: Reference,
-    query: View,
-    T_query_ref: np.ndarray,
-    spec: StereoSpec = DEFAULT_SPEC,
-) -> Reference:
-    """The reference re-cut around the mask component the query agrees with.
-
-    ``estimator.stereo_localisation``: the query image is localised too, and of the
-    reference mask's components (at least ``config.min_mask_pixels`` pixels each) the one
-    that triangulates consistently with a query component, at the depths both masks' sizes
-    give, is taken; with a partner on the query, the centre's depth fuses the triangulated
-    and the size-given depth (``fused_center``). Used by :func:`estimate_views` (and the
-    late-fusion baseline) when ``model.localisation == "two-view"``.
-
-    Args:
-        model: the estimator.
-        ref: from :func:`encode_reference` (its crop's ``localisation`` is used).
-        query: the query view (``rgb``, ``K``), checked by the caller.
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
-        spec: the matching's scales.
-
-    Returns:
-        ``ref`` itself when it was cut around a given centre, nothing was localised, or its
-        most probable component is the one chosen and has no partner on the query; else a
-        new ``Reference`` around the new initial centre (with the same ``localisation``).
-    """
-    return stereo_component_references(model, ref, query, T_query_ref, limit=1, spec=spec)[0]
-
-
-def stereo_component_references(
-    model: TwoViewEstimator,
-    ref: Reference,
-    query: View,
-    T_query_ref: np.ndarray,
-    limit: int = COMPONENTS,
-    spec: StereoSpec = DEFAULT_SPEC,
-) -> list[Reference]:
-    """The reference cut around each of the mask components both views agree on best.
-
-    The ``"two-view-components"`` localisation: the reference's components ranked as the
-    ``"two-view"`` localisation ranks them (``stereo_localisation.rank_regions``), each cut
-    around its two-view centre (``fused_center``: the size-given depth fused with the
-    triangulated one where it has a partner on the query); the estimate runs from each and
-    the most confident one is kept (:func:`estimate_views`), as under ``"components"``. With
-    several ``model.localisation_scales`` both views are localised at each scale and the
-    ``limit`` best of every scale are tried, the reference's own scale first.
-
-    Args:
-        model: the estimator.
-        ref: from :func:`encode_reference` (its crop's ``localisation`` is used).
-        query: the query view (``rgb``, ``K``), checked by the caller.
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
-        limit: at most this many components (at least ``config.min_mask_pixels`` pixels
-            each) of each scale, the best agreed on first.
-        spec: the matching's scales.
-
-    Returns:
-        ``[ref]`` when it was cut around a given centre or nothing was localised; else one
-        ``Reference`` per component, the best agreed on first: ``ref`` itself for the most
-        probable component of its own mask without a partner on the query, else a re-cut
-        around the component's centre (with the same ``localisation``).
-    """
-    loc = None if ref.features is None else ref.features.localisation
-    if loc is None or loc.K is None:
-        return [ref]
-    starts = []
-    for scale, r_loc in _scale_localisations(model, ref, loc):
-        regions = _mask_components(model, r_loc.prob, spec.max_regions)
-        if not regions:
-            continue
-        q_loc = localise(model, query.rgb, query.K, scale)
-        q_regions = _mask_components(model, q_loc.prob, spec.max_regions)
-        size = (r_loc.prob.shape[1], r_loc.prob.shape[0])  # (W, H) of both masks at ``scale``
-        args = (r_loc.K, q_loc.K, T_query_ref, model.roi_spec, size, spec)
-        for i, j in rank_regions(regions, q_regions, *args)[: max(int(limit), 1)]:
-            if r_loc is loc and i == 0 and j is None:
-                starts.append(ref)
-            else:
-                partner = None if j is None else q_regions[j]
-                starts.append(_recut(model, ref, fused_center(regions[i], partner, *args)))
-    return starts or [ref]
-
-
-def _scale_localisations(
-    model: TwoViewEstimator, ref: Reference, loc: Localisation
-) -> list[tuple[float, Localisation]]:
-    """``(scale, localisation)`` of the reference at each ``model.localisation_scales``.
-
-    ``loc`` (the one the reference was cut from) comes first and is reused at its own scale
-    (the scale whose size its mask has); the reference image is localised again at the others.
-    """
-    own = (loc.prob.shape[1], loc.prob.shape[0])
-    scales = model.localisation_scales
-    sizes = [model.localisation_size_at(s) for s in scales]
-    own_scale = scales[sizes.index(own)] if own in sizes else own[0] / model.image_size[0]
-    rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
-    others = [
-        (s, localise(model, rgb, K, s))
-        for s, size in zip(scales, sizes, strict=True)
-        if size != own
-    ]
-    return [(own_scale, loc), *others]
-
-
-def localisation_starts(
-    model: TwoViewEstimator, ref: Reference, query: View, T_query_ref: np.ndarray
-) -> list[Reference]:
-    """The reference crops an estimate starts from under ``model.localisation``.
-
-    One dispatch for ours (:func:`estimate_views`) and the late-fusion baseline:
-    ``"reference"``: ``[ref]``; ``"two-view"``: ``[recentre_with_query(...)]``;
-    ``"components"``: :func:`component_references`; ``"two-view-components"``:
-    :func:`stereo_component_references`. A reference cut around a given centre (or with
-    nothing localised) gives ``[ref]`` under every mode.
-
-    Args:
-        model: the estimator.
-        ref: from :func:`encode_reference`.
-        query: the (first) query view, checked by the caller.
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres, checked.
-
-    Returns:
-        The starts, at least one; the estimate from each is made and the most confident kept.
-    """
-    mode = model.localisation
-    if mode == "two-view":
-        return [recentre_with_query(model, ref, query, T_query_ref)]
-    if mode == "components":
-        return component_references(model, ref)
-    if mode == "two-view-components":
-        return stereo_component_references(model, ref, query, T_query_ref)
-    return [ref]
-
-
-def component_references(
-    model: TwoViewEstimator, ref: Reference, limit: int = COMPONENTS
-) -> list[Reference]:
-    """The reference cut around each of its mask's most probable components.
-
-    The ``"components"`` localisation: on a cluttered real frame the most probable component
-    is often another object; the estimate runs from each of these and the most confident
-    one is kept (:func:`estimate_views`).
-
-    Args:
-        model: the estimator.
-        ref: from :func:`encode_reference` (its crop's ``localisation`` is used).
-        limit: at most this many components (at least ``config.min_mask_pixels`` pixels
-            each), the most probable first.
-
-    Returns:
-        ``[ref, ...]``: ``ref`` itself first (cut around the most probable component), then
-        the reference re-cut around each further component's size-given centre
-        (``roi.center_from_region``), then (with several ``model.localisation_scales``) around
-        each of the ``limit`` most probable components at every other scale; ``[ref]`` when it
-        was cut around a given centre or nothing was localised.
-    """
-    loc = None if ref.features is None else ref.features.localisation
-    if loc is None or loc.K is None:
-        return [ref]
-    starts = [ref]
-    for _, r_loc in _scale_localisations(model, ref, loc):
-        regions = _mask_components(model, r_loc.prob, int(limit))
-        if r_loc is loc:
-            regions = regions[1:]  # its most probable one is ``ref`` itself
-        centres = [roi.center_from_region(r, r_loc.K, model.roi_spec) for r in regions]
-        starts += [_recut(model, ref, c) for c in centres]
-    return starts
-
-
-def _mask_components(model: TwoViewEstimator, prob: np.ndarray, limit: int) -> list[roi.Region]:
-    """The (H, W) mask ``prob``'s components of at least ``config.min_mask_pixels`` pixels.
-
-    The pixels counted at the input size (:func:`_min_pixels`); of its ``limit`` most
-    probable ones (``roi.mask_regions``), the most probable first.
-    """
-    min_px = _min_pixels(model, prob)
-    return [r for r in roi.mask_regions(prob, limit=limit) if r.pixels >= min_px]
-
-
-def _recut(model: TwoViewEstimator, ref: Reference, center: np.ndarray) -> Reference:
-    """The reference view cut again around ``center`` (3,), keeping its localisation."""
-    rgb, K = np.asarray(ref.view.rgb), np.asarray(ref.view.K, np.float64)
-    loc = None if ref.features is None else ref.features.localisation
-    return _reference_at(model, ref.view, rgb, K, center, loc)
-
-
-def encode_query(
-    model: TwoViewEstimator, ref: Reference, query: View, T_query_ref: np.ndarray
-) -> RoiView | None:
-    """The query view cut where the reference says the object can be, encoded.
-
-    Args:
-        model: the estimator.
-        ref: from :func:`encode_reference`.
-        query: the query view (``rgb`` of any size, its ``K``).
-        T_query_ref: (4, 4) rigid reference-to-query camera transform, metres.
-
-    Returns:
-        The query crop's ``RoiView``, or None when the centre is behind the query camera.
-    """
-    rgb = check_rgb("query.rgb", query.rgb)
-    K = check_K(query.K, rgb.shape, "query.K")
-    box = roi.query_box(ref.center_ref, T_query_ref, K, model.roi_spec)
-    if box is None:
-        return None
-    return _encode_crop(model, rgb, K, box)
 
 
 def _check_pose(T_query_ref: np.ndarray, name: str = "T_query_ref") -> np.ndarray:
@@ -579,7 +231,7 @@ def estimate_with_start(
     for start in starts:
         for factor in factors:
             c = np.asarray(start.center_ref) * factor
-            at = start if factor == 1.0 else _recut(model, start, c)
+            at = start if factor == 1.0 else recut(model, start, c)
             if at.features is None:
                 continue
             encoded = [
@@ -638,7 +290,7 @@ def _estimate_raw(
     if not encoded:
         return _not_found(model, ref.center_ref)
     _check_query_count(model, len(encoded), "encoded")
-    dev = _device(model)
+    dev = model_device(model)
 
     def t(x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, dtype=torch.float32, device=dev)[None]
@@ -647,7 +299,7 @@ def _estimate_raw(
     (q, T), rest = encoded[0], encoded[1:]
     one = torch.ones(1, dtype=torch.bool, device=dev)
     extra = [(qe.features, t(qe.K), t(Te), one) for qe, Te in rest] or None
-    with _EvalMode(model):
+    with EvalMode(model):
         out = model.forward_features(
             r.features, q.features, t(r.K), t(T), t(ref.center_ref), t(q.K), extra=extra
         )

@@ -127,9 +127,9 @@ class TwoViewEstimator(nn.Module):
         """Which views pick the object's mask component: ``"reference"`` (the most probable
         one), ``"two-view"`` (the one the query agrees with, ``estimator.stereo_localisation``),
         ``"components"`` (each of the most probable ones, the most confident estimate
-        kept, ``inference.component_references``) or ``"two-view-components"`` (each of
+        kept, ``starts.component_references``) or ``"two-view-components"`` (each of
         those the query agrees with best, from its two-view centre, the most confident kept,
-        ``inference.stereo_component_references``); a run-time setting
+        ``starts.stereo_component_references``); a run-time setting
         (:meth:`set_localisation`), kept in the exported file (``checkpoint.save``)."""
         self.localisation_scale: float | tuple[float, ...] = 1.0
         """The whole-image localisation runs at this multiple of the input size
@@ -615,7 +615,7 @@ class TwoViewEstimator(nn.Module):
         return inference.predict(self, ref_rgb, query_rgb, K, T_query_ref, center)
 
     def localise(self, rgb: np.ndarray, K: np.ndarray) -> Localisation:
-        """The object's mask and initial centre on a whole image (``inference.localise``)."""
+        """The object's mask and initial centre on a whole image (``encoding.localise``)."""
         return inference.localise(self, rgb, K)
 
     def encode_view(self, rgb: np.ndarray) -> ViewFeatures:
@@ -655,7 +655,7 @@ class TwoViewEstimator(nn.Module):
     # ------------------------------------------------------------------ PoseEstimator
 
     def encode_reference(self, ref: View) -> Reference:
-        """Localise, then encode the reference crop (see ``inference.encode_reference``)."""
+        """Localise, then encode the reference crop (see ``encoding.encode_reference``)."""
         return inference.encode_reference(self, ref)
 
     def encode_query(self, ref: Reference, query: View, T_query_ref: np.ndarray) -> RoiView | None:

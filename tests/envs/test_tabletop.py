@@ -428,7 +428,7 @@ def test_a_localisation_scale_reaches_the_shipped_estimator():
 
 @pytest.mark.parametrize("localisation", ["two-view", "components", "two-view-components"])
 def test_a_localisation_reaches_the_shipped_estimator(localisation, monkeypatch):
-    from estimator.model import inference
+    from estimator.model import starts as starts_module
     from tests.conftest import REPO
 
     ckpt = REPO / "checkpoints" / "estimator-mug.pt"
@@ -438,8 +438,8 @@ def test_a_localisation_reaches_the_shipped_estimator(localisation, monkeypatch)
         "components": "component_references",
         "two-view-components": "stereo_component_references",
     }[localisation]
-    calls, real = [], getattr(inference, helper)
-    monkeypatch.setattr(inference, helper, lambda *a, **k: calls.append(1) or real(*a, **k))
+    calls, real = [], getattr(starts_module, helper)
+    monkeypatch.setattr(starts_module, helper, lambda *a, **k: calls.append(1) or real(*a, **k))
     try:
         assert env.estimator.localisation == localisation
         env.reset(seed=3_200_000)

@@ -11,6 +11,7 @@ from estimator.loading import load_estimator
 from estimator.model import EstimatorConfig, TwoViewEstimator, inference
 from estimator.model.records import Localisation
 from estimator.types import Estimate, View
+from tests.conftest import patch_localise
 
 
 @pytest.fixture()
@@ -39,7 +40,7 @@ def _scene(tiny, monkeypatch):
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
 
-    monkeypatch.setattr(inference, "localise", fake_localise)
+    patch_localise(monkeypatch, fake_localise)
     rgb = np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8)
     ref = inference.encode_reference(tiny, View(rgb, K, np.eye(4)))
     assert ref.features is not None

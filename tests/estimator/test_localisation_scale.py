@@ -12,11 +12,13 @@ import torch
 from estimator import roi
 from estimator.geometry import project, scale_intrinsics
 from estimator.loading import load_estimator
-from estimator.model import EstimatorConfig, TwoViewEstimator, inference
+from estimator.model import EstimatorConfig, TwoViewEstimator, encoding, inference
+from estimator.model import starts as starts_module
 from estimator.model.records import Localisation
 from estimator.run_options import add_run_options, run_options
 from estimator.stereo_localisation import check_localisation_scale
 from estimator.types import View
+from tests.conftest import patch_localise
 
 
 @pytest.fixture
@@ -98,10 +100,10 @@ def test_a_scaled_mask_gives_the_same_centre_and_the_same_minimum_size(tiny, mon
         assert loc.prob.shape == prob.shape and loc.region is not None
         centres[s] = loc.center_ref
         # the minimum size, counted at the input size
-        assert inference._min_pixels(tiny, prob) == pytest.approx(min_px * s * s)
+        assert encoding.min_mask_pixels(tiny, prob) == pytest.approx(min_px * s * s)
         small = _blob(size, uv, 0.45 * s * np.sqrt(min_px))  # ~0.6 min_px at the input size
         assert roi.mask_region(small).pixels < min_px * s * s
-        assert inference._mask_components(tiny, small, 3) == []
+        assert starts_module._mask_components(tiny, small, 3) == []
     assert np.linalg.norm(centres[1][:2] / centres[1][2] - centres[2][:2] / centres[2][2]) < 0.01
     assert centres[2][2] == pytest.approx(centres[1][2], rel=0.1)
 
@@ -130,9 +132,11 @@ def test_two_view_components_rank_in_the_scaled_masks_pixels(tiny, monkeypatch):
         return Localisation(prob, region, roi.center_from_region(region, K_p, model.roi_spec), K_p)
 
     sizes = []
-    real_rank = inference.rank_regions
-    monkeypatch.setattr(inference, "rank_regions", lambda *a: sizes.append(a[6]) or real_rank(*a))
-    monkeypatch.setattr(inference, "localise", fake_localise)
+    real_rank = starts_module.rank_regions
+    monkeypatch.setattr(
+        starts_module, "rank_regions", lambda *a: sizes.append(a[6]) or real_rank(*a)
+    )
+    patch_localise(monkeypatch, fake_localise)
     tiny.set_localisation_scale(s)
     rgb_ref = np.full((H, W, 3), 100, np.uint8)
     ref = inference.encode_reference(tiny, View(rgb_ref, K_img, np.eye(4)))
@@ -236,7 +240,7 @@ def _scaled_localise(probs: dict[tuple, dict[int, np.ndarray]], calls: list):
         calls.append((int(rgb[0, 0, 0]), s))
         K_p = scale_intrinsics(K_, s, s)
         region = roi.mask_region(prob)
-        if region is None or region.pixels < inference._min_pixels(model, prob):
+        if region is None or region.pixels < encoding.min_mask_pixels(model, prob):
             return Localisation(prob, None, np.array([0.0, 0.0, model.prior_depth]), K_p)
         return Localisation(prob, region, roi.center_from_region(region, K_p, model.roi_spec), K_p)
 
@@ -259,10 +263,12 @@ def test_two_view_components_try_the_best_of_every_scale(tiny, monkeypatch):
         probs[100][s] = _blob((s * W, s * H), uv_r, 3 * s)
         probs[101][s] = _blob((s * W, s * H), uv_q, 3 * s)
     calls: list = []
-    monkeypatch.setattr(inference, "localise", _scaled_localise(probs, calls))
+    patch_localise(monkeypatch, _scaled_localise(probs, calls))
     sizes = []
-    real_rank = inference.rank_regions
-    monkeypatch.setattr(inference, "rank_regions", lambda *a: sizes.append(a[6]) or real_rank(*a))
+    real_rank = starts_module.rank_regions
+    monkeypatch.setattr(
+        starts_module, "rank_regions", lambda *a: sizes.append(a[6]) or real_rank(*a)
+    )
     tiny.set_run_settings(localisation="two-view-components", localisation_scale=(1, 2))
     ref = inference.encode_reference(tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, T))
     query = View(np.full((H, W, 3), 101, np.uint8), K_img, np.eye(4))
@@ -291,7 +297,7 @@ def test_the_reference_is_cut_at_the_first_scale_that_finds_the_object(tiny, mon
         uv = project(X[None], scale_intrinsics(K_img, s, s))[0][0]
         probs[100][s] = _blob((s * W, s * H), uv, r)
     calls: list = []
-    monkeypatch.setattr(inference, "localise", _scaled_localise(probs, calls))
+    patch_localise(monkeypatch, _scaled_localise(probs, calls))
     tiny.set_run_settings(localisation="components", localisation_scale=(1, 2))
     ref = inference.encode_reference(
         tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, np.eye(4))

@@ -6,10 +6,12 @@ import pytest
 from estimator import roi
 from estimator.geometry import project
 from estimator.model import EstimatorConfig, TwoViewEstimator, inference
+from estimator.model import starts as starts_module
 from estimator.model.records import Localisation
 from estimator.roi import Region, RoiSpec
 from estimator.stereo_localisation import StereoSpec, match_regions, pair_scores, rank_regions
 from estimator.types import View
+from tests.conftest import patch_localise
 
 K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
 SPEC = RoiSpec(diameter=0.1, size_depth_factor=1.0)
@@ -152,7 +154,7 @@ def test_two_view_estimator_recuts_the_reference_on_the_component_the_query_agre
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
 
-    monkeypatch.setattr(inference, "localise", fake_localise)
+    patch_localise(monkeypatch, fake_localise)
     ref = inference.encode_reference(tiny, View(rgb_ref, K_img, np.eye(4)))
     c0 = project(np.asarray(ref.center_ref)[None], K_img)[0][0]
     assert np.linalg.norm(c0 - uv_l) < 1.0  # the most probable blob: the lookalike
@@ -198,8 +200,8 @@ def test_late_fusion_recentres_the_reference_like_ours_under_two_view(tiny, monk
     late_fusion = importlib.import_module("estimator.baselines.late_fusion")  # the module
     calls = []
     monkeypatch.setattr(
-        inference, "recentre_with_query", lambda m, r, q, T: calls.append(m) or r
-    )  # fmt: skip  (looked up by inference.localisation_starts, which late fusion calls)
+        starts_module, "recentre_with_query", lambda m, r, q, T: calls.append(m) or r
+    )  # fmt: skip  (looked up by starts.localisation_starts, which late fusion calls)
     baseline, ref, query = _late_fusion_views(late_fusion, tiny)
     baseline.estimate(ref, query, _pose(0.05))
     assert calls == []  # "reference": the reference's own component
@@ -226,7 +228,7 @@ def test_components_localisation_keeps_the_most_confident_component(tiny, monkey
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
 
-    monkeypatch.setattr(inference, "localise", fake_localise)
+    patch_localise(monkeypatch, fake_localise)
     ref = inference.encode_reference(
         tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, np.eye(4))
     )
@@ -296,7 +298,7 @@ def test_two_view_components_tries_the_agreed_on_components_from_their_two_view_
         region = roi.mask_region(prob)
         return Localisation(prob, region, roi.center_from_region(region, K_, model.roi_spec), K_)
 
-    monkeypatch.setattr(inference, "localise", fake_localise)
+    patch_localise(monkeypatch, fake_localise)
     ref = inference.encode_reference(
         tiny, View(np.full((H, W, 3), 100, np.uint8), K_img, np.eye(4))
     )
@@ -344,7 +346,7 @@ def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     late_fusion = importlib.import_module("estimator.baselines.late_fusion")  # the module
     calls = []
     monkeypatch.setattr(
-        inference, "component_references", lambda m, r: calls.append(m) or [r, r]
+        starts_module, "component_references", lambda m, r: calls.append(m) or [r, r]
     )  # fmt: skip
     baseline, ref, query = _late_fusion_views(late_fusion, tiny)
     one = baseline.estimate(ref, query, _pose(0.05))
@@ -354,7 +356,7 @@ def test_late_fusion_tries_the_components_like_ours(tiny, monkeypatch):
     assert calls == [tiny]
     np.testing.assert_allclose(two.T_ref_obj, one.T_ref_obj)  # the same start twice
     monkeypatch.setattr(
-        inference, "stereo_component_references",
+        starts_module, "stereo_component_references",
         lambda m, r, q, T: calls.append((m, q)) or [r, r],
     )  # fmt: skip
     tiny.set_localisation("two-view-components")
@@ -398,7 +400,7 @@ def test_localisation_starts_dispatches_on_the_models_localisation(tiny, monkeyp
     marker = object()
     for name in ("recentre_with_query", "component_references", "stereo_component_references"):
         monkeypatch.setattr(
-            inference, name,
+            starts_module, name,
             lambda *a, _n=name: calls.append(_n) or (marker if _n == "recentre_with_query"
                                                      else [marker, marker]),
         )  # fmt: skip
