@@ -1,5 +1,6 @@
 # Realism fine-tuning of the shipped LM-O eggbox model (obj_id 10) with three plain renders to one
-# realism render (issue 16; opt-in, not shipped): half and half
+# realism render (issue 16; shipped as checkpoints/estimator-real-lmo-eggbox.pt, the eggbox's model
+# for real frames, chosen over the realism model on the plain validation renders): half and half
 # (configs/estimator_finetune_realism_lmo_eggbox.yaml) cost the eggbox 6.6 [2.9, 10.3] points on
 # its plain held-out renders, past the 5 the issue allows; listing the plain training splits three
 # times draws three plain pairs to each realism pair. Every other setting as the fine-tuning recipe
