@@ -37,7 +37,7 @@ from estimator import geometry, keypoints, solver, volume
 from estimator import precision as precision_lib
 from estimator.calibration import Calibration
 from estimator.features import FeatureNet, ViewFeatures
-from estimator.model import checkpoint, inference, losses
+from estimator.model import checkpoint, encoding, inference, losses
 from estimator.model.config import EstimatorConfig
 from estimator.model.fused import FusedCache
 from estimator.model.records import (
@@ -616,11 +616,11 @@ class TwoViewEstimator(nn.Module):
 
     def localise(self, rgb: np.ndarray, K: np.ndarray) -> Localisation:
         """The object's mask and initial centre on a whole image (``encoding.localise``)."""
-        return inference.localise(self, rgb, K)
+        return encoding.localise(self, rgb, K)
 
     def encode_view(self, rgb: np.ndarray) -> ViewFeatures:
         """Features of one (H, W, 3) uint8 image resized to the config size."""
-        return inference.encode_view(self, rgb)
+        return encoding.encode_view(self, rgb)
 
     def confidence(self, out: EstimatorOutput) -> torch.Tensor:
         """(B,) raw confidences in [0, 1] (:func:`estimator.model.inference.confidence`).
@@ -656,11 +656,11 @@ class TwoViewEstimator(nn.Module):
 
     def encode_reference(self, ref: View) -> Reference:
         """Localise, then encode the reference crop (see ``encoding.encode_reference``)."""
-        return inference.encode_reference(self, ref)
+        return encoding.encode_reference(self, ref)
 
     def encode_query(self, ref: Reference, query: View, T_query_ref: np.ndarray) -> RoiView | None:
         """The query crop where the reference says the object is, encoded (or None)."""
-        return inference.encode_query(self, ref, query, T_query_ref)
+        return encoding.encode_query(self, ref, query, T_query_ref)
 
     def estimate(
         self,
